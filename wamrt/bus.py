@@ -1,0 +1,505 @@
+"""The zenoh bus layer: typed publish/subscribe/query of msgspec messages, bridged into asyncio.
+
+zenoh-python is synchronous and calls back on its own threads. This module never blocks those threads:
+a callback decodes the sample, appends it to a bounded buffer (dropping the oldest, counted) and, only
+when a coroutine is waiting, wakes the event loop with ``call_soon_threadsafe``. A payload that does not
+decode is counted and logged (once per key per interval) and the subscriber carries on.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import logging
+import threading
+import types
+from collections.abc import AsyncIterator, Awaitable, Callable, Iterable
+from typing import Any, Generic, Literal, NamedTuple, TypeVar, cast
+
+import msgspec
+import zenoh
+
+from wamrt.errors import WamrtError
+from wamrt.logs import RateLimitedLog
+from wamrt.messages import Message, SubscriptionStats, encoding_of, message_type, parse_encoding
+from wamrt.session import open_session
+
+log = logging.getLogger("wamrt.bus")
+
+M = TypeVar("M", bound=Message)
+Overflow = Literal["drop-oldest", "drop-newest"]
+MessageSpec = type[Message] | types.UnionType | None  # a class, a union of classes, or None for "any"
+
+_encoder = msgspec.json.Encoder()
+
+
+class Received(NamedTuple, Generic[M]):
+    """One decoded sample: the key it came on, the message, and the raw payload and encoding."""
+
+    key: str
+    msg: M
+    payload: bytes
+    encoding: str
+
+
+class Reply(NamedTuple, Generic[M]):
+    """One reply to a :meth:`Bus.get`: a decoded message, or an error text."""
+
+    key: str
+    msg: M | None
+    error: str | None
+    payload: bytes
+
+
+class _Decoder:
+    """Decodes payloads of one message spec; ``None`` means any registered wamrt message."""
+
+    def __init__(self, spec: MessageSpec) -> None:
+        self._typed = msgspec.json.Decoder(spec) if spec is not None else None
+        self._any: dict[str, msgspec.json.Decoder[Any]] = {}
+
+    @property
+    def needs_encoding(self) -> bool:
+        return self._typed is None
+
+    def decode(self, payload: bytes, enc: str) -> Message:
+        if self._typed is not None:
+            return cast(Message, self._typed.decode(payload))
+        parsed = parse_encoding(enc)
+        cls = message_type(parsed[0]) if parsed else None
+        if cls is None:
+            raise msgspec.DecodeError(f"not a wamrt message (encoding {enc!r})")
+        dec = self._any.get(parsed[0]) if parsed else None
+        if dec is None:
+            dec = self._any[parsed[0]] = msgspec.json.Decoder(cls)
+        return cast(Message, dec.decode(payload))
+
+
+class Subscription(Generic[M]):
+    """An async stream of decoded messages from one key expression, with counters.
+
+    ``async for r in sub`` yields :class:`Received` items; ``await sub.recv()`` one; ``sub.latest()`` the
+    newest buffered one (discarding older ones), for "latest state" consumers.
+    """
+
+    def __init__(self, bus: Bus, key: str, spec: MessageSpec, maxsize: int, overflow: Overflow) -> None:
+        if maxsize < 1:
+            raise ValueError("maxsize must be at least 1")
+        self.key = key
+        self.received = 0
+        self.dropped = 0
+        self.undecodable = 0
+        self._bus = bus
+        self._loop = bus.loop
+        self._decoder = _Decoder(spec)
+        self._maxsize = maxsize
+        self._drop_oldest = overflow == "drop-oldest"
+        self._buf: collections.deque[Received[M]] = collections.deque()
+        self._waiter: asyncio.Future[None] | None = None
+        self._wake_pending = False
+        self._closed = False
+        self._zsub = bus.session.declare_subscriber(key, self._on_sample)
+
+    # -- zenoh thread -------------------------------------------------------------------------------
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT or self._closed:
+            return
+        payload = sample.payload.to_bytes()
+        key = str(sample.key_expr)
+        encoding = str(sample.encoding) if self._decoder.needs_encoding else ""
+        try:
+            msg = self._decoder.decode(payload, encoding)
+        except (msgspec.DecodeError, msgspec.ValidationError) as err:
+            self.undecodable += 1
+            self._bus._report_undecodable(key, str(sample.encoding), err)
+            return
+        self.received += 1
+        buf = self._buf
+        if len(buf) >= self._maxsize:
+            self.dropped += 1
+            if not self._drop_oldest:
+                return
+            buf.popleft()
+        buf.append(Received(key, cast(M, msg), payload, encoding))
+        if self._waiter is not None and not self._wake_pending:
+            self._wake_pending = True
+            try:  # noqa: SIM105 (hot path: cheaper than contextlib.suppress)
+                self._loop.call_soon_threadsafe(self._wake)
+            except RuntimeError:  # the loop has closed: nobody is listening any more
+                pass
+
+    # -- event loop ---------------------------------------------------------------------------------
+    def _wake(self) -> None:
+        self._wake_pending = False
+        waiter = self._waiter
+        if waiter is not None and not waiter.done():
+            waiter.set_result(None)
+
+    async def recv(self, timeout: float | None = None) -> Received[M]:
+        """The next message; waits for one, at most *timeout* seconds (then ``TimeoutError``)."""
+        if self._buf or timeout is None:
+            return await self._recv()
+        async with asyncio.timeout(timeout):
+            return await self._recv()
+
+    async def _recv(self) -> Received[M]:
+        buf = self._buf
+        while not buf:
+            if self._closed:
+                raise WamrtError(f"subscription {self.key} is closed")
+            self._waiter = self._loop.create_future()
+            if buf:  # arrived between the check and publishing the waiter
+                self._waiter = None
+                break
+            try:
+                await self._waiter
+            finally:
+                self._waiter = None
+        return buf.popleft()
+
+    def latest(self) -> Received[M] | None:
+        """The newest buffered message, discarding older ones; ``None`` if nothing arrived."""
+        item = None
+        while self._buf:
+            item = self._buf.popleft()
+        return item
+
+    def pending(self) -> int:
+        return len(self._buf)
+
+    def __aiter__(self) -> AsyncIterator[Received[M]]:
+        return self._iterate()
+
+    async def _iterate(self) -> AsyncIterator[Received[M]]:
+        while not self._closed or self._buf:
+            yield await self.recv()
+
+    def stats(self) -> SubscriptionStats:
+        return SubscriptionStats(
+            key=self.key, received=self.received, dropped=self.dropped, undecodable=self.undecodable
+        )
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        with contextlib.suppress(zenoh.ZError):
+            self._zsub.undeclare()
+        waiter = self._waiter
+        if waiter is not None and not waiter.done():
+            waiter.set_exception(WamrtError(f"subscription {self.key} is closed"))
+        self._bus._forget(self)
+
+
+class Publisher(Generic[M]):
+    """A declared publisher of one message type on one key; ``put`` encodes and sends, never blocks."""
+
+    def __init__(self, bus: Bus, key: str, msg_type: type[M], **qos: Any) -> None:
+        self.key = key
+        self.msg_type = msg_type
+        self.sent = 0
+        self._bus = bus
+        self._zpub = bus.session.declare_publisher(key, encoding=zenoh.Encoding(encoding_of(msg_type)), **qos)
+
+    def put(self, msg: M) -> None:
+        if not isinstance(msg, self.msg_type):
+            raise TypeError(f"{self.key} publishes {self.msg_type.__name__}, not {type(msg).__name__}")
+        if self._bus.closed:
+            return
+        self._zpub.put(_encoder.encode(msg))
+        self.sent += 1
+        self._bus.published += 1
+
+    def close(self) -> None:
+        self._bus._discard(self)
+        with contextlib.suppress(zenoh.ZError):
+            self._zpub.undeclare()
+
+
+class Request(Generic[M]):
+    """A query received by a :class:`Queryable`: selector parameters, decoded payload, and replies."""
+
+    def __init__(self, query: zenoh.Query, msg: M | None, reply_key: str) -> None:
+        self.key = str(query.key_expr)
+        self.parameters: dict[str, str] = dict(query.parameters)
+        self.msg = msg
+        self._query = query
+        self._reply_key = reply_key
+        self.replied = 0
+
+    def reply(self, msg: Message, key: str | None = None) -> None:
+        self._query.reply(
+            key or self._reply_key, _encoder.encode(msg), encoding=zenoh.Encoding(encoding_of(type(msg)))
+        )
+        self.replied += 1
+
+    def error(self, text: str) -> None:
+        self._query.reply_err(text.encode())
+        self.replied += 1
+
+    def finish(self) -> None:
+        """Tell zenoh this queryable is done with the query (the querier's ``get`` ends when all are)."""
+        self._query.drop()
+
+
+Handler = Callable[[Request[Any]], Awaitable[Message | Iterable[Message] | None]]
+
+
+class Queryable(Generic[M]):
+    """Serves queries on a key expression with an async handler."""
+
+    def __init__(self, bus: Bus, key: str, spec: MessageSpec, maxsize: int) -> None:
+        self.key = key
+        self.served = 0
+        self.failed = 0
+        self.rejected = 0
+        self._bus = bus
+        self._loop = bus.loop
+        self._decoder = msgspec.json.Decoder(spec) if spec is not None else None
+        self._reply_key = key if "*" not in key else ""
+        self._queue: asyncio.Queue[Request[M]] = asyncio.Queue(maxsize)
+        self._zq = bus.session.declare_queryable(key, self._on_query)
+
+    def _on_query(self, query: zenoh.Query) -> None:  # zenoh thread
+        msg = None
+        if self._decoder is not None and query.payload is not None:
+            try:
+                msg = self._decoder.decode(query.payload.to_bytes())
+            except (msgspec.DecodeError, msgspec.ValidationError) as err:
+                self.rejected += 1
+                query.reply_err(f"bad request payload on {query.key_expr}: {err}".encode())
+                query.drop()
+                return
+        req = Request(query, msg, self._reply_key or str(query.key_expr))
+        try:
+            self._loop.call_soon_threadsafe(self._offer, req)
+        except RuntimeError:
+            query.drop()
+
+    def _offer(self, req: Request[M]) -> None:
+        if self._queue.full():
+            self.rejected += 1
+            req.error(f"{self.key}: busy, try again")
+            req.finish()
+            return
+        self._queue.put_nowait(req)
+
+    async def serve(self, handler: Handler, *, concurrency: int = 8) -> None:
+        """Answer queries with *handler* until cancelled; a handler error becomes an error reply."""
+        slots = asyncio.Semaphore(concurrency)
+        async with asyncio.TaskGroup() as tg:
+            while True:
+                req = await self._queue.get()
+                await slots.acquire()
+                tg.create_task(self._handle(req, handler, slots))
+
+    async def _handle(self, req: Request[M], handler: Handler, slots: asyncio.Semaphore) -> None:
+        try:
+            result = await handler(req)
+            if isinstance(result, Message):
+                req.reply(result)
+            elif result is not None:
+                for item in result:
+                    req.reply(item)
+            self.served += 1
+        except Exception as err:  # reported to the querier, logged here, never fatal to the server
+            self.failed += 1
+            log.warning("query %s failed: %s", req.key, err)
+            req.error(f"{type(err).__name__}: {err}")
+        finally:
+            req.finish()
+            slots.release()
+
+    def close(self) -> None:
+        self._bus._discard(self)
+        with contextlib.suppress(zenoh.ZError):
+            self._zq.undeclare()
+        while not self._queue.empty():
+            req = self._queue.get_nowait()
+            req.error(f"{self.key}: shutting down")
+            req.finish()
+
+
+class Bus:
+    """One zenoh session of this process, with typed, asyncio-friendly publish/subscribe/query."""
+
+    def __init__(self, session: zenoh.Session, loop: asyncio.AbstractEventLoop | None = None) -> None:
+        self.session = session
+        self.loop = loop or asyncio.get_running_loop()
+        self.published = 0
+        self.undecodable = 0
+        self.closed = False
+        self._undecodable_log = RateLimitedLog(log, interval=5.0)
+        self._subs: list[Subscription[Any]] = []
+        self._closables: list[Publisher[Any] | Queryable[Any] | zenoh.LivelinessToken] = []
+        self._lock = threading.Lock()
+
+    @classmethod
+    async def open(cls, cfg: zenoh.Config, what: str = "zenoh session") -> Bus:
+        """Open a session without blocking the loop (a peer connecting to a silent endpoint waits 0.5 s)."""
+        loop = asyncio.get_running_loop()
+        session = await asyncio.to_thread(open_session, cfg, what)
+        return cls(session, loop)
+
+    async def __aenter__(self) -> Bus:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    # -- publish / subscribe ---------------------------------------------------------------------------
+    def publisher(
+        self,
+        key: str,
+        msg_type: type[M],
+        *,
+        priority: zenoh.Priority | None = None,
+        express: bool | None = None,
+        congestion_control: zenoh.CongestionControl = zenoh.CongestionControl.DROP,
+    ) -> Publisher[M]:
+        pub = Publisher(
+            self, key, msg_type, priority=priority, express=express, congestion_control=congestion_control
+        )
+        self._closables.append(pub)
+        return pub
+
+    def subscribe(
+        self,
+        key: str,
+        spec: type[M] | types.UnionType | None = None,
+        *,
+        maxsize: int = 256,
+        overflow: Overflow = "drop-oldest",
+    ) -> Subscription[M]:
+        """Subscribe to *key*; *spec* is the message class (or a union), ``None`` for any wamrt message."""
+        sub: Subscription[M] = Subscription(self, key, spec, maxsize, overflow)
+        with self._lock:
+            self._subs.append(sub)
+        return sub
+
+    def _forget(self, sub: Subscription[Any]) -> None:
+        with self._lock:
+            if sub in self._subs:
+                self._subs.remove(sub)
+
+    def _report_undecodable(self, key: str, encoding: str, err: Exception) -> None:
+        self.undecodable += 1
+        self._undecodable_log.warning(key, f"{key}: undecodable payload (encoding {encoding!r}): {err}")
+
+    def stats(self) -> list[SubscriptionStats]:
+        with self._lock:
+            return [s.stats() for s in self._subs]
+
+    # -- query -------------------------------------------------------------------------------------
+    def queryable(
+        self, key: str, request: type[M] | types.UnionType | None = None, *, maxsize: int = 64
+    ) -> Queryable[M]:
+        q: Queryable[M] = Queryable(self, key, request, maxsize)
+        self._closables.append(q)
+        return q
+
+    async def get(
+        self,
+        selector: str,
+        reply: type[M] | types.UnionType | None = None,
+        *,
+        payload: Message | None = None,
+        timeout: float = 2.0,
+    ) -> list[Reply[M]]:
+        """Query *selector* and await every reply (or the timeout); never blocks the loop."""
+        decoder = _Decoder(reply)
+        replies: list[Reply[M]] = []
+        done = self.loop.create_future()
+
+        def on_reply(r: zenoh.Reply) -> None:  # zenoh thread
+            if r.ok is not None:
+                s = r.ok
+                data = s.payload.to_bytes()
+                try:
+                    msg = decoder.decode(data, str(s.encoding))
+                    replies.append(Reply(str(s.key_expr), cast(M, msg), None, data))
+                except (msgspec.DecodeError, msgspec.ValidationError) as err:
+                    replies.append(Reply(str(s.key_expr), None, f"undecodable reply: {err}", data))
+            else:
+                err_bytes = r.err.payload.to_bytes()
+                replies.append(Reply(selector, None, err_bytes.decode(errors="replace"), err_bytes))
+
+        def on_done() -> None:  # zenoh thread
+            with contextlib.suppress(RuntimeError):
+                self.loop.call_soon_threadsafe(lambda: done.done() or done.set_result(None))
+
+        kwargs: dict[str, Any] = {"timeout": timeout}
+        if payload is not None:
+            kwargs["payload"] = _encoder.encode(payload)
+            kwargs["encoding"] = zenoh.Encoding(encoding_of(type(payload)))
+        self.session.get(selector, zenoh.handlers.Callback(on_reply, on_done), **kwargs)
+        await done
+        return replies
+
+    # -- liveliness --------------------------------------------------------------------------------
+    def token(self, key: str) -> zenoh.LivelinessToken:
+        tok = self.session.liveliness().declare_token(key)
+        self._closables.append(tok)
+        return tok
+
+    def _discard(self, item: object) -> None:
+        if item in self._closables:
+            self._closables.remove(item)  # type: ignore[arg-type]
+
+    def drop_token(self, tok: zenoh.LivelinessToken) -> None:
+        self._discard(tok)
+        with contextlib.suppress(zenoh.ZError):
+            tok.undeclare()
+
+    async def alive(self, key_expr: str, timeout: float = 2.0) -> list[str]:
+        """Keys of the liveliness tokens currently matching *key_expr*."""
+        keys: list[str] = []
+        done = self.loop.create_future()
+
+        def on_reply(r: zenoh.Reply) -> None:
+            if r.ok is not None:
+                keys.append(str(r.ok.key_expr))
+
+        def on_done() -> None:
+            with contextlib.suppress(RuntimeError):
+                self.loop.call_soon_threadsafe(lambda: done.done() or done.set_result(None))
+
+        self.session.liveliness().get(key_expr, zenoh.handlers.Callback(on_reply, on_done), timeout=timeout)
+        await done
+        return sorted(keys)
+
+    # -- shutdown ----------------------------------------------------------------------------------
+    async def close(self) -> None:
+        """Undeclare everything, then close the session (bounded; a stuck close is logged, not raised)."""
+        if self.closed:
+            return
+        self.closed = True
+        with self._lock:
+            subs = list(self._subs)
+        for sub in subs:
+            sub.close()
+        for item in reversed(list(self._closables)):
+            with contextlib.suppress(zenoh.ZError):
+                item.close() if not isinstance(item, zenoh.LivelinessToken) else item.undeclare()
+        self._closables.clear()
+        # A daemon thread, not the default executor: a close that hangs must not hang interpreter exit.
+        closed = self.loop.create_future()
+
+        def close_session() -> None:
+            error: BaseException | None = None
+            try:
+                self.session.close()
+            except zenoh.ZError as err:
+                error = err
+            with contextlib.suppress(RuntimeError):
+                self.loop.call_soon_threadsafe(lambda: closed.done() or closed.set_result(error))
+
+        threading.Thread(target=close_session, name="wamrt-zenoh-close", daemon=True).start()
+        try:
+            async with asyncio.timeout(5.0):
+                error = await closed
+        except TimeoutError:
+            error = TimeoutError("close timed out after 5 s")
+        if error is not None:
+            log.warning("zenoh session did not close cleanly: %s", error)

@@ -1,0 +1,239 @@
+"""The ``wamrt`` command line: the daemon, monitoring tools, config checks, benchmarks and the demo.
+
+Errors are one clear line on stderr (``wamrt: error: ...``); ``--verbose`` adds tracebacks and debug logs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import os
+import sys
+import traceback
+from collections.abc import Sequence
+
+import msgspec
+
+from wamrt import __version__, keys
+from wamrt.config import Config, load_config
+from wamrt.errors import ConfigError, WamrtError
+from wamrt.logs import setup_logging
+
+EXIT_ERROR = 2
+
+
+def _config(path: str | None) -> Config:
+    return load_config(path or os.environ.get("WAMRT_CONFIG") or None)
+
+
+def _tool_bus_config(args: argparse.Namespace) -> tuple[Config, object]:
+    from wamrt.session import tool_config
+
+    cfg = _config(args.config)
+    return cfg, tool_config(cfg.zenoh, args.connect or None)
+
+
+# -- commands --------------------------------------------------------------------------------------
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from wamrt.runtime import Runtime
+    from wamrt.session import init_zenoh_logging
+
+    cfg = _config(args.config)
+    setup_logging(cfg.runtime.log_level, verbose=args.verbose)
+    init_zenoh_logging()
+
+    async def main() -> int:
+        return await Runtime(cfg).run()
+
+    return asyncio.run(main())
+
+
+def cmd_echo(args: argparse.Namespace) -> int:
+    from wamrt.bus import Bus
+
+    cfg, zcfg = _tool_bus_config(args)
+    key = keys.expand(cfg.rig, args.key)
+    out = sys.stdout
+
+    async def main() -> int:
+        async with await Bus.open(zcfg, "a zenoh session to the daemon") as bus:  # type: ignore[arg-type]
+            sub = bus.subscribe(key, None, maxsize=10_000)
+            seen = 0
+            deadline = asyncio.get_running_loop().time() + args.timeout if args.timeout else None
+            while args.count is None or seen < args.count:
+                remaining = None if deadline is None else deadline - asyncio.get_running_loop().time()
+                if remaining is not None and remaining <= 0:
+                    break
+                try:
+                    r = await sub.recv(timeout=remaining)
+                except TimeoutError:
+                    break
+                body = msgspec.json.encode(r.msg).decode()
+                out.write(f"{r.key} {body}\n")
+                out.flush()
+                seen += 1
+            if sub.undecodable:
+                print(f"wamrt: {sub.undecodable} undecodable payload(s) skipped", file=sys.stderr)
+            return 0 if args.count is None or seen >= args.count else 1
+
+    return asyncio.run(main())
+
+
+def cmd_nodes(args: argparse.Namespace) -> int:
+    from wamrt.bus import Bus
+    from wamrt.messages import NodeState
+
+    cfg, zcfg = _tool_bus_config(args)
+    rig = args.rig or cfg.rig
+
+    async def main() -> int:
+        async with await Bus.open(zcfg, "a zenoh session to the daemon") as bus:  # type: ignore[arg-type]
+            tokens = await bus.alive(keys.node_token(rig, "*"), timeout=args.timeout)
+            replies = await bus.get(keys.node_state(rig, "*"), NodeState, timeout=args.timeout)
+        states = {r.msg.node: r.msg for r in replies if r.msg is not None}
+        alive = {t.rsplit("/", 1)[-1] for t in tokens}
+        names = sorted(alive | set(states))
+        if args.json:
+            rows = [
+                {"node": n, "alive": n in alive, "state": msgspec.to_builtins(states.get(n))} for n in names
+            ]
+            print(msgspec.json.encode(rows).decode())
+            return 0
+        if not names:
+            print(f"no live nodes on rig {rig!r}", file=sys.stderr)
+            return 1
+        print(
+            f"{'NODE':<16} {'KIND':<14} {'PHASE':<11} {'ALIVE':<5} {'BEATS':>7} {'AGE s':>6} "
+            f"{'RESTARTS':>8}  HOST:PID / LAST ERROR"
+        )
+        for n in names:
+            s = states.get(n)
+            if s is None:
+                print(f"{n:<16} {'?':<14} {'?':<11} {'yes':<5}")
+                continue
+            where = s.last_error or f"{s.host}:{s.pid}"
+            print(
+                f"{n:<16} {s.kind:<14} {s.phase:<11} {('yes' if n in alive else 'no'):<5} {s.beats:>7} "
+                f"{s.beat_age_s:>6.2f} {s.restarts:>8}  {where}"
+            )
+        return 0
+
+    return asyncio.run(main())
+
+
+def cmd_config_check(args: argparse.Namespace) -> int:
+    try:
+        load_config(args.file)
+    except ConfigError as err:
+        print(err.report(), file=sys.stderr)
+        return 1
+    print(f"{args.file}: ok")
+    return 0
+
+
+def cmd_config_show(args: argparse.Namespace) -> int:
+    cfg = load_config(args.file)
+    print(msgspec.json.format(msgspec.json.encode(cfg)).decode())
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from wamrt.bench import bus as bench_bus
+
+    if args.what == "bus":
+        return bench_bus.main(count=args.count, seconds=args.seconds, out=args.out)
+    raise WamrtError(f"unknown benchmark {args.what!r}")
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from wamrt.demo import run_demo
+
+    setup_logging("warning", verbose=args.verbose)
+    return asyncio.run(run_demo(duration=args.duration))
+
+
+# -- parser ----------------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="wamrt", description="Runtime for Barrett WAM arms that learn from people."
+    )
+    p.add_argument("--version", action="version", version=f"wamrt {__version__}")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logs and tracebacks")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def tool(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--config", metavar="FILE", help="config file (default: $WAMRT_CONFIG or built-in)")
+        sp.add_argument("--connect", action="append", metavar="ENDPOINT", help="zenoh endpoint of the daemon")
+
+    run = sub.add_parser("run", help="run the daemon (what systemd starts)")
+    run.add_argument("--config", metavar="FILE", help="config file (default: $WAMRT_CONFIG or built-in)")
+    run.set_defaults(func=cmd_run)
+
+    echo = sub.add_parser("echo", help="print wamrt messages on a key expression")
+    echo.add_argument("key", help="key expression, absolute (wamrt/...) or relative to the rig")
+    echo.add_argument("--count", "-n", type=int, help="exit after N messages")
+    echo.add_argument("--timeout", type=float, help="exit after this many seconds")
+    tool(echo)
+    echo.set_defaults(func=cmd_echo)
+
+    nodes = sub.add_parser("nodes", help="list live nodes (liveliness tokens + their states)")
+    nodes.add_argument("--rig", help="rig name (default: the config's)")
+    nodes.add_argument("--timeout", type=float, default=1.0, help="query timeout in seconds")
+    nodes.add_argument("--json", action="store_true", help="machine-readable output")
+    tool(nodes)
+    nodes.set_defaults(func=cmd_nodes)
+
+    config = sub.add_parser("config", help="check or show a configuration")
+    csub = config.add_subparsers(dest="config_command", required=True, metavar="ACTION")
+    check = csub.add_parser("check", help="validate a config file, printing every error")
+    check.add_argument("file")
+    check.set_defaults(func=cmd_config_check)
+    show = csub.add_parser("show", help="print the effective configuration as JSON")
+    show.add_argument("file", nargs="?")
+    show.set_defaults(func=cmd_config_show)
+
+    bench = sub.add_parser("bench", help="run a benchmark, print its figures and write JSON")
+    bench.add_argument("what", choices=["bus"])
+    bench.add_argument("--count", type=int, default=5000, help="round trips to time")
+    bench.add_argument("--seconds", type=float, default=3.0, help="duration of the throughput run")
+    bench.add_argument("--out", default="bench/results/bus.json", help="JSON output file")
+    bench.set_defaults(func=cmd_bench)
+
+    demo = sub.add_parser("demo", help="the main job on embedded defaults, no hardware needed")
+    demo.add_argument("--duration", type=float, default=3.0, help="seconds to run the rig")
+    demo.set_defaults(func=cmd_demo)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as err:
+        print(err.report(), file=sys.stderr)
+        return EXIT_ERROR
+    except WamrtError as err:
+        if args.verbose:
+            traceback.print_exc()
+        print(f"wamrt: error: {err}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        return 130
+    except Exception as err:
+        if args.verbose:
+            traceback.print_exc()
+        print(
+            f"wamrt: internal error: {type(err).__name__}: {err} (run with --verbose for the traceback)",
+            file=sys.stderr,
+        )
+        return 1
+
+
+if __name__ == "__main__":
+    with contextlib.suppress(BrokenPipeError):
+        sys.exit(main())

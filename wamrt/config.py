@@ -1,0 +1,203 @@
+"""The wamrt configuration: one msgspec Struct per section, decoded from TOML.
+
+Every field has a default, so ``wamrt run`` works without a file; a file only says what differs.
+``load_config`` reports every problem at once, each with its path (``$.nodes[1].restart.policy: ...``).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+import msgspec
+from msgspec import UNSET, UnsetType
+
+from wamrt.errors import ConfigError
+from wamrt.validation import collect_errors
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+# A key-expression chunk: no separators, wildcards or selector characters (zenoh key-expression rules).
+_CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+class Section(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    """Base of every config section: keyword-only, and unknown (misspelt) keys are errors."""
+
+
+class ZenohConfig(Section):
+    """How this process joins the zenoh network.
+
+    Unset fields come from ``config_file`` when one is given (a zenoh JSON5 file, for routers, TLS and
+    access control), else from wamrt's defaults: peer mode, listening on ``tcp/127.0.0.1:7447``,
+    multicast and gossip scouting off.
+    """
+
+    mode: Literal["peer", "client", "router"] | UnsetType = UNSET
+    listen: list[str] | UnsetType = UNSET
+    connect: list[str] | UnsetType = UNSET
+    multicast_scouting: bool | UnsetType = UNSET
+    gossip_scouting: bool | UnsetType = UNSET
+    lease_ms: int | UnsetType = UNSET
+    config_file: str | None = None
+    # Raw zenoh settings by config path, e.g. {"transport/unicast/lowlatency" = true}; applied last.
+    options: dict[str, Any] = {}
+
+    def __post_init__(self) -> None:
+        if self.lease_ms is not UNSET and self.lease_ms < 100:
+            raise ValueError("lease_ms must be at least 100")
+
+
+class RestartPolicy(Section):
+    """What the runtime does when a node raises (modelled on dora's restart_policy)."""
+
+    policy: Literal["never", "on-failure"] = "on-failure"
+    max_restarts: int = 5  # within window_s; one more failure and the node has failed for good
+    window_s: float = 60.0
+    delay_s: float = 0.5  # first back-off, doubled after each failure ...
+    max_delay_s: float = 10.0  # ... up to this
+
+    def __post_init__(self) -> None:
+        if self.max_restarts < 0 or self.delay_s < 0 or self.max_delay_s < self.delay_s or self.window_s <= 0:
+            raise ValueError("restart needs max_restarts >= 0, window_s > 0 and 0 <= delay_s <= max_delay_s")
+
+
+class NodeConfig(Section):
+    """One node the daemon hosts: which kind, which backend, how it is supervised, its own options."""
+
+    name: str
+    kind: str
+    backend: str | None = None
+    enabled: bool = True
+    critical: bool = True  # when it fails for good, the daemon exits non-zero (systemd restarts it)
+    restart: RestartPolicy = msgspec.field(default_factory=RestartPolicy)
+    stall_timeout_s: float = 2.0  # no heartbeat for this long: the node is reported stalled
+    start_timeout_s: float = 10.0
+    stop_timeout_s: float = 3.0
+    options: dict[str, Any] = {}
+
+    def __post_init__(self) -> None:
+        if min(self.stall_timeout_s, self.start_timeout_s, self.stop_timeout_s) <= 0:
+            raise ValueError("stall_timeout_s, start_timeout_s and stop_timeout_s must be positive")
+
+
+class CanConfig(Section):
+    """A CAN bus as python-can opens it: interface name, channel, bit rate, interface-specific options."""
+
+    interface: str = "socketcand"
+    channel: str = "can0"
+    bitrate: int = 1_000_000
+    options: dict[str, Any] = {}  # passed to can.Bus(), e.g. host / port for socketcand
+
+
+class ArmConfig(Section):
+    """One WAM arm of the rig and the CAN bus it is on."""
+
+    name: str
+    model: Literal["wam7w", "wam7g", "wam4"] = "wam7w"
+    can: CanConfig = msgspec.field(default_factory=CanConfig)
+
+
+class RuntimeConfig(Section):
+    """Process-wide settings of the daemon."""
+
+    log_level: Literal["debug", "info", "warning", "error"] = "info"
+    status_interval_s: float = 1.0  # node states and system status are published this often
+    shutdown_timeout_s: float = 8.0  # keep below the unit's TimeoutStopSec
+    state_dir: str | None = None  # default: $STATE_DIRECTORY (systemd) or ~/.local/state/wamrt
+    switch_interval_s: float | None = None  # sys.setswitchinterval for processes hosting a control loop
+
+    def __post_init__(self) -> None:
+        if self.status_interval_s <= 0 or self.shutdown_timeout_s <= 0:
+            raise ValueError("status_interval_s and shutdown_timeout_s must be positive")
+
+    def resolved_state_dir(self) -> Path:
+        if self.state_dir:
+            return Path(self.state_dir)
+        if env := os.environ.get("STATE_DIRECTORY"):
+            return Path(env.split(":")[0])
+        return Path.home() / ".local" / "state" / "wamrt"
+
+
+def _default_nodes() -> list[NodeConfig]:
+    return [NodeConfig(name="system", kind="system")]
+
+
+class Config(Section):
+    """The whole configuration of one wamrt process."""
+
+    rig: str = "lab"
+    zenoh: ZenohConfig = msgspec.field(default_factory=ZenohConfig)
+    runtime: RuntimeConfig = msgspec.field(default_factory=RuntimeConfig)
+    arms: list[ArmConfig] = []
+    nodes: list[NodeConfig] = msgspec.field(default_factory=_default_nodes)
+
+
+def semantic_errors(cfg: Config) -> list[str]:
+    """Problems that types alone cannot express: names, uniqueness, node kinds, backends, options."""
+    from wamrt.node import NodeKindError, node_class
+
+    errors: list[str] = []
+    if not _CHUNK.match(cfg.rig):
+        errors.append(f"$.rig: {cfg.rig!r} is not a valid key chunk (letters, digits, '_', '-', '.')")
+    seen_arms: set[str] = set()
+    for i, arm in enumerate(cfg.arms):
+        if not _CHUNK.match(arm.name):
+            errors.append(f"$.arms[{i}].name: {arm.name!r} is not a valid key chunk")
+        if arm.name in seen_arms:
+            errors.append(f"$.arms[{i}].name: duplicate arm name {arm.name!r}")
+        seen_arms.add(arm.name)
+    seen_nodes: set[str] = set()
+    for i, node in enumerate(cfg.nodes):
+        where = f"$.nodes[{i}]"
+        if not _CHUNK.match(node.name):
+            errors.append(f"{where}.name: {node.name!r} is not a valid key chunk")
+        if node.name in seen_nodes:
+            errors.append(f"{where}.name: duplicate node name {node.name!r}")
+        seen_nodes.add(node.name)
+        try:
+            cls = node_class(node.kind)
+        except NodeKindError as err:
+            errors.append(f"{where}.kind: {err}")
+            continue
+        if cls.backends and node.backend is not None and node.backend not in cls.backends:
+            errors.append(
+                f"{where}.backend: {node.backend!r} is not a backend of node kind {node.kind!r} "
+                f"(choose from {', '.join(cls.backends)})"
+            )
+        errors.extend(collect_errors(node.options, cls.Options, f"{where}.options"))
+        errors.extend(f"{where}.{e}" if not e.startswith("$") else e for e in cls.check_config(node, cfg))
+    return errors
+
+
+def parse_config(data: dict[str, Any], source: str = "<config>") -> Config:
+    """Validate decoded TOML data into a :class:`Config`; raises :class:`ConfigError` with every problem."""
+    errors = collect_errors(data, Config)
+    if errors:
+        raise ConfigError(source, errors)
+    cfg = msgspec.convert(data, Config, strict=True)
+    errors = semantic_errors(cfg)
+    if errors:
+        raise ConfigError(source, errors)
+    return cfg
+
+
+def load_config(path: str | os.PathLike[str] | None) -> Config:
+    """Load and validate a TOML config file; ``None`` gives the embedded defaults."""
+    if path is None:
+        return parse_config({}, "<defaults>")
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(str(p), ["file not found"]) from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(str(p), [f"cannot read: {err}"]) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(str(p), [f"invalid TOML: {err}"]) from None
+    return parse_config(data, str(p))

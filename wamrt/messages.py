@@ -1,0 +1,117 @@
+"""Message schemas: one tagged msgspec Struct per message type, and the registry of all of them.
+
+On the wire a message is JSON (so any zenoh subscriber can read it) and its zenoh encoding names type
+and version: ``application/json;wamrt.NodeState/1``. Fields added later always get defaults, so old
+readers and old writers keep working (msgspec ignores unknown fields and fills in defaults).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar, Literal
+
+import msgspec
+
+MIME = "application/json"
+_REGISTRY: dict[str, type[Message]] = {}
+
+
+class Message(msgspec.Struct, tag=True, tag_field="type", kw_only=True):
+    """Base of every wamrt message. Subclasses register themselves under ``wamrt.<ClassName>``."""
+
+    VERSION: ClassVar[int] = 1
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        super().__init_subclass__(**kwargs)
+        name = type_name(cls)
+        if name in _REGISTRY and _REGISTRY[name] is not cls:
+            other = _REGISTRY[name].__module__
+            raise TypeError(f"message type {name} defined twice ({other}, {cls.__module__})")
+        _REGISTRY[name] = cls
+
+
+def type_name(cls: type[Message]) -> str:
+    return f"wamrt.{cls.__name__}"
+
+
+def encoding_of(cls: type[Message]) -> str:
+    """The zenoh encoding string of a message type, e.g. ``application/json;wamrt.NodeState/1``."""
+    return f"{MIME};{type_name(cls)}/{cls.VERSION}"
+
+
+def parse_encoding(encoding: str) -> tuple[str, int] | None:
+    """``(type name, version)`` from a wamrt encoding string, or ``None`` if it is not one."""
+    mime, _, schema = encoding.partition(";")
+    if mime != MIME or not schema.startswith("wamrt."):
+        return None
+    name, _, version = schema.rpartition("/")
+    if not name or not version.isdigit():
+        return None
+    return name, int(version)
+
+
+def message_type(name: str) -> type[Message] | None:
+    """The registered message class called *name* (``wamrt.NodeState``), or ``None``."""
+    return _REGISTRY.get(name)
+
+
+def registered() -> dict[str, type[Message]]:
+    return dict(_REGISTRY)
+
+
+# -- runtime messages ------------------------------------------------------------------------------
+
+NodePhase = Literal["starting", "running", "restarting", "failed", "finished", "stopping", "stopped"]
+
+
+class NodeState(Message):
+    """A node's application heartbeat, published by the runtime on ``wamrt/{rig}/alive/{node}/state``.
+
+    ``beats`` counts the node's own progress reports; when it stops rising for ``stall_timeout_s`` the
+    node is ``stalled`` and the daemon stops petting the systemd watchdog.
+    """
+
+    node: str
+    kind: str
+    backend: str | None = None
+    phase: NodePhase = "starting"
+    seq: int = 0
+    beats: int = 0
+    beat_age_s: float = 0.0
+    stalled: bool = False
+    restarts: int = 0
+    last_error: str | None = None
+    host: str = ""
+    pid: int = 0
+    uptime_s: float = 0.0
+    stamp: float = 0.0  # wall-clock seconds (time.time()) when published
+
+
+class SubscriptionStats(Message):
+    """Counters of one subscription of a process's bus."""
+
+    key: str
+    received: int = 0
+    dropped: int = 0
+    undecodable: int = 0
+
+
+class SystemStatus(Message):
+    """What one wamrt process is running, published on ``wamrt/{rig}/system/status``."""
+
+    rig: str
+    host: str
+    pid: int
+    version: str
+    uptime_s: float = 0.0
+    nodes: list[NodeState] = []
+    published: int = 0
+    subscriptions: list[SubscriptionStats] = []
+    stamp: float = 0.0
+
+
+class Ping(Message):
+    """A diagnostic message: round-trip probes (``wamrt bench bus``) and connectivity tests."""
+
+    seq: int
+    t_ns: int = 0
+    pad: str = ""

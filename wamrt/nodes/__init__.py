@@ -1,0 +1,1 @@
+"""Built-in runtime nodes (the drivers' nodes live with their drivers)."""

@@ -1,0 +1,123 @@
+"""Opening zenoh sessions from a :class:`~wamrt.config.ZenohConfig`.
+
+Defaults follow ``reference/runtime.md`` §0: peer mode, an explicit ``tcp/127.0.0.1`` listener, multicast
+and gossip scouting off, so nothing leaves the machine and ``open()`` takes about a millisecond.
+Command-line tools open a *client* session that connects to where the daemon listens.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from typing import Any, Literal
+
+import zenoh
+from msgspec import UNSET
+
+from wamrt.config import DEFAULT_ENDPOINT, ZenohConfig
+from wamrt.errors import WamrtError
+
+Role = Literal["daemon", "tool"]
+
+_ANY_HOST = re.compile(r"^(?P<proto>tcp|udp|tls|quic)/(?:0\.0\.0\.0|\[::\]|\[::0\])(?P<port>:\d+)")
+
+
+def _insert(cfg: zenoh.Config, path: str, value: Any) -> None:
+    try:
+        cfg.insert_json5(path, json.dumps(value))
+    except zenoh.ZError as err:
+        raise WamrtError(f"zenoh config: cannot set {path} = {value!r}: {err}") from None
+
+
+def _base(zc: ZenohConfig) -> zenoh.Config:
+    if zc.config_file is None:
+        return zenoh.Config()
+    try:
+        return zenoh.Config.from_file(zc.config_file)
+    except (zenoh.ZError, OSError) as err:
+        raise WamrtError(f"zenoh config file {zc.config_file}: {err}") from None
+
+
+def daemon_config(zc: ZenohConfig) -> zenoh.Config:
+    """The zenoh config of a process that hosts nodes."""
+    cfg = _base(zc)
+    file_given = zc.config_file is not None
+    defaults: dict[str, Any] = {
+        "mode": "peer",
+        "listen/endpoints": [DEFAULT_ENDPOINT],
+        "connect/endpoints": [],
+        "scouting/multicast/enabled": False,
+        "scouting/gossip/enabled": False,
+    }
+    explicit: dict[str, Any] = {
+        "mode": zc.mode,
+        "listen/endpoints": zc.listen,
+        "connect/endpoints": zc.connect,
+        "scouting/multicast/enabled": zc.multicast_scouting,
+        "scouting/gossip/enabled": zc.gossip_scouting,
+        "transport/link/tx/lease": zc.lease_ms,
+    }
+    for path, value in explicit.items():
+        if value is not UNSET:
+            _insert(cfg, path, value)
+        elif not file_given and path in defaults:
+            _insert(cfg, path, defaults[path])
+    for path, value in zc.options.items():
+        _insert(cfg, path, value)
+    return cfg
+
+
+def _endpoints(cfg: zenoh.Config, path: str) -> list[str]:
+    raw = json.loads(cfg.get_json(path))
+    if isinstance(raw, dict):  # per-mode form {router: [...], peer: [...]}
+        raw = raw.get("peer", []) + raw.get("router", [])
+    return [str(e) for e in raw or []]
+
+
+def tool_endpoints(zc: ZenohConfig) -> list[str]:
+    """Where a command-line tool reaches the daemon described by *zc*."""
+    daemon = daemon_config(zc)
+    mode = json.loads(daemon.get_json("mode"))
+    listen = [
+        _ANY_HOST.sub(r"\g<proto>/127.0.0.1\g<port>", e) for e in _endpoints(daemon, "listen/endpoints")
+    ]
+    connect = _endpoints(daemon, "connect/endpoints")
+    # A client-mode daemon reaches the network through its router; tools go to the same place.
+    eps = connect if mode == "client" else listen + connect
+    return [e for e in eps if not e.endswith(":0")]
+
+
+def tool_config(zc: ZenohConfig, connect: list[str] | None = None) -> zenoh.Config:
+    """A client session for CLI tools: listens nowhere, connects to the daemon (or *connect*)."""
+    cfg = _base(zc) if zc.config_file else zenoh.Config()
+    endpoints = connect or tool_endpoints(zc)
+    if not endpoints:
+        raise WamrtError("no zenoh endpoint to connect to: give --connect or set zenoh.listen in the config")
+    _insert(cfg, "mode", "client")
+    _insert(cfg, "listen/endpoints", [])
+    _insert(cfg, "connect/endpoints", endpoints)
+    _insert(cfg, "scouting/multicast/enabled", False)
+    _insert(cfg, "scouting/gossip/enabled", False)
+    return cfg
+
+
+def open_session(cfg: zenoh.Config, what: str = "zenoh session") -> zenoh.Session:
+    """``zenoh.open`` with a clear, one-line error naming the endpoints involved."""
+    try:
+        return zenoh.open(cfg)
+    except zenoh.ZError as err:
+        listen = cfg.get_json("listen/endpoints")
+        connect = cfg.get_json("connect/endpoints")
+        msg = str(err).split("  at ")[0].strip()
+        raise WamrtError(f"cannot open {what} (listen {listen}, connect {connect}): {msg}") from None
+
+
+_log_initialised = False
+
+
+def init_zenoh_logging(level: str = "warn") -> None:
+    """Route zenoh's Rust logs to stderr (``RUST_LOG`` wins); without this, misconfigurations are silent."""
+    global _log_initialised
+    if not _log_initialised:
+        zenoh.init_log_from_env_or(level)
+        _log_initialised = True
