@@ -229,9 +229,11 @@ class Request(Generic[M]):
         self.replied = 0
 
     def reply(self, msg: Message, key: str | None = None) -> None:
-        self._query.reply(
-            key or self._reply_key, _encoder.encode(msg), encoding=zenoh.Encoding(encoding_of(type(msg)))
-        )
+        """Reply with *msg* on *key* (default: the queryable's key, or the query's when that is concrete)."""
+        key = key or self._reply_key
+        if "*" in key:
+            raise ValueError(f"a reply to {self.key} needs a concrete key, not {key!r}")
+        self._query.reply(key, _encoder.encode(msg), encoding=zenoh.Encoding(encoding_of(type(msg))))
         self.replied += 1
 
     def error(self, text: str) -> None:

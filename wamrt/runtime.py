@@ -280,13 +280,12 @@ class Runtime:
             if sup.phase not in ("failed", "finished"):
                 sup._set_phase("stopped")
 
-    async def _answer_state(self, req: Request[None]) -> list[NodeState]:
+    async def _answer_state(self, req: Request[None]) -> None:
         wanted = zenoh.KeyExpr(req.key)
-        return [
-            s.state()
-            for s in self.supervisors
-            if wanted.intersects(zenoh.KeyExpr(keys.node_state(self.config.rig, s.name)))
-        ]
+        for s in self.supervisors:
+            key = keys.node_state(self.config.rig, s.name)
+            if wanted.intersects(zenoh.KeyExpr(key)):
+                req.reply(s.state(), key=key)
 
     async def _publish_states(self) -> None:
         interval = self.config.runtime.status_interval_s

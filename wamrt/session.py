@@ -22,11 +22,19 @@ Role = Literal["daemon", "tool"]
 _ANY_HOST = re.compile(r"^(?P<proto>tcp|udp|tls|quic)/(?:0\.0\.0\.0|\[::\]|\[::0\])(?P<port>:\d+)")
 
 
+_RUST_LOCATION = re.compile(r"\s+at \S+\.rs:\d+\.?\s*$")
+
+
+def zenoh_error_text(err: Exception) -> str:
+    """A ZError's message without the Rust source location zenoh appends."""
+    return _RUST_LOCATION.sub("", str(err)).strip()
+
+
 def _insert(cfg: zenoh.Config, path: str, value: Any) -> None:
     try:
         cfg.insert_json5(path, json.dumps(value))
     except zenoh.ZError as err:
-        raise WamrtError(f"zenoh config: cannot set {path} = {value!r}: {err}") from None
+        raise WamrtError(f"zenoh config: cannot set {path} = {value!r}: {zenoh_error_text(err)}") from None
 
 
 def _base(zc: ZenohConfig) -> zenoh.Config:
@@ -35,7 +43,7 @@ def _base(zc: ZenohConfig) -> zenoh.Config:
     try:
         return zenoh.Config.from_file(zc.config_file)
     except (zenoh.ZError, OSError) as err:
-        raise WamrtError(f"zenoh config file {zc.config_file}: {err}") from None
+        raise WamrtError(f"zenoh config file {zc.config_file}: {zenoh_error_text(err)}") from None
 
 
 def daemon_config(zc: ZenohConfig) -> zenoh.Config:
@@ -108,7 +116,7 @@ def open_session(cfg: zenoh.Config, what: str = "zenoh session") -> zenoh.Sessio
     except zenoh.ZError as err:
         listen = cfg.get_json("listen/endpoints")
         connect = cfg.get_json("connect/endpoints")
-        msg = str(err).split("  at ")[0].strip()
+        msg = zenoh_error_text(err)
         raise WamrtError(f"cannot open {what} (listen {listen}, connect {connect}): {msg}") from None
 
 

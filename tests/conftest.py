@@ -1,0 +1,130 @@
+"""Shared fixtures: loopback ports, config files, a daemon in its own process, a fake NOTIFY_SOCKET."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+TESTS = Path(__file__).parent
+sys.path.insert(0, str(TESTS))  # the test node kinds: helpers.nodes:Echo etc.
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class NotifySocket:
+    """A fake systemd notification socket: what the daemon sends, datagram by datagram."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(str(path))
+        self.messages: list[tuple[float, dict[str, str]]] = []
+
+    def recv(self, timeout: float) -> dict[str, str] | None:
+        self.sock.settimeout(timeout)
+        try:
+            data = self.sock.recv(4096)
+        except TimeoutError:
+            return None
+        fields = dict(line.split("=", 1) for line in data.decode().splitlines() if "=" in line)
+        self.messages.append((time.monotonic(), fields))
+        return fields
+
+    def wait_for(self, key: str, value: str | None = None, timeout: float = 15.0) -> dict[str, str]:
+        """Receive until a datagram carries *key* (with *value*, if given); fail after *timeout*."""
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            fields = self.recv(left)
+            if fields and key in fields and (value is None or fields[key] == value):
+                return fields
+        raise AssertionError(f"no {key}={value or '*'} within {timeout} s; got {self.messages}")
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@pytest.fixture
+def notify_socket(tmp_path: Path) -> Iterator[NotifySocket]:
+    ns = NotifySocket(tmp_path / "notify.sock")
+    yield ns
+    ns.close()
+
+
+def config_text(port: int, rig: str = "test", nodes: str = "", extra: str = "") -> str:
+    body = f'rig = "{rig}"\n{extra}\n[zenoh]\nlisten = ["tcp/127.0.0.1:{port}"]\n'
+    if nodes:
+        body += nodes
+    return body
+
+
+class Daemon:
+    """``wamrt run`` in its own process, ready once it sent READY=1 to the fake notify socket."""
+
+    def __init__(self, proc: subprocess.Popen[str], notify: NotifySocket, port: int, config: Path) -> None:
+        self.proc = proc
+        self.notify = notify
+        self.port = port
+        self.config = config
+        self.endpoint = f"tcp/127.0.0.1:{port}"
+
+    def stop(self, timeout: float = 20.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        return self.proc.wait(timeout)
+
+    def stderr(self) -> str:
+        assert self.proc.stderr is not None
+        return self.proc.stderr.read()
+
+
+def env_for_child(**extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(TESTS), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env.pop("WATCHDOG_USEC", None)
+    env.pop("WATCHDOG_PID", None)
+    env.update(extra)
+    return env
+
+
+@pytest.fixture
+def start_daemon(tmp_path: Path, notify_socket: NotifySocket) -> Iterator:
+    started: list[Daemon] = []
+
+    def start(nodes: str = "", extra: str = "", rig: str = "test", **env: str) -> Daemon:
+        port = free_port()
+        cfg = tmp_path / f"wamrt-{port}.toml"
+        cfg.write_text(config_text(port, rig=rig, nodes=nodes, extra=extra))
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "wamrt", "run", "--config", str(cfg)],
+            env=env_for_child(NOTIFY_SOCKET=str(notify_socket.path), **env),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        d = Daemon(proc, notify_socket, port, cfg)
+        started.append(d)
+        try:
+            notify_socket.wait_for("READY", "1")
+        except AssertionError:
+            proc.kill()
+            raise AssertionError(f"daemon did not become ready: {proc.communicate(timeout=10)}") from None
+        return d
+
+    yield start
+    for d in started:
+        if d.proc.poll() is None:
+            d.proc.kill()
+            d.proc.wait(10)

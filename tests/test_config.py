@@ -1,0 +1,105 @@
+"""The TOML configuration: defaults, files, and errors that name the field."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from wamrt.config import Config, load_config, parse_config
+from wamrt.errors import ConfigError
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_defaults_need_no_file() -> None:
+    cfg = load_config(None)
+    assert cfg.rig == "lab"
+    assert [(n.name, n.kind) for n in cfg.nodes] == [("system", "system")]
+    assert cfg.nodes[0].restart.policy == "on-failure"
+
+
+def test_file_overrides_only_what_it_says(tmp_path: Path) -> None:
+    f = tmp_path / "w.toml"
+    f.write_text(
+        'rig = "bench"\n[zenoh]\nlisten = ["tcp/127.0.0.1:7500"]\n'
+        '[[arms]]\nname = "left"\ncan = { interface = "virtual", channel = "arm-left" }\n'
+        '[[nodes]]\nname = "sys"\nkind = "system"\nrestart = { policy = "never" }\noptions = { interval_s = 0.5 }\n'
+    )
+    cfg = load_config(f)
+    assert cfg.rig == "bench"
+    assert cfg.zenoh.listen == ["tcp/127.0.0.1:7500"]
+    assert cfg.arms[0].can.interface == "virtual" and cfg.arms[0].can.bitrate == 1_000_000
+    assert cfg.nodes[0].restart.policy == "never" and cfg.nodes[0].options == {"interval_s": 0.5}
+    assert cfg.runtime.shutdown_timeout_s == Config().runtime.shutdown_timeout_s
+
+
+def test_type_errors_name_the_field() -> None:
+    with pytest.raises(ConfigError) as info:
+        parse_config({"arms": [{"name": "left", "can": {"channel": 0}}]}, "x.toml")
+    assert info.value.problems == ["$.arms[0].can.channel: expected str, got int"]
+
+
+def test_semantic_errors_are_all_reported() -> None:
+    data = {
+        "rig": "lab/one",
+        "nodes": [
+            {"name": "system", "kind": "system", "options": {"interval_s": "1s"}},
+            {"name": "system", "kind": "system"},
+            {"name": "cam", "kind": "kinect"},
+        ],
+    }
+    with pytest.raises(ConfigError) as info:
+        parse_config(data, "x.toml")
+    problems = info.value.problems
+    assert any(p.startswith("$.rig: 'lab/one' is not a valid key chunk") for p in problems)
+    assert "$.nodes[0].options.interval_s: expected float, got str" in problems
+    assert "$.nodes[1].name: duplicate node name 'system'" in problems
+    assert any(p.startswith("$.nodes[2].kind: unknown node kind 'kinect'") for p in problems)
+
+
+def test_node_kind_by_import_path_and_bad_path() -> None:
+    ok = parse_config({"nodes": [{"name": "e", "kind": "helpers.nodes:Echo"}]})
+    assert ok.nodes[0].kind == "helpers.nodes:Echo"
+    with pytest.raises(ConfigError, match=r"\$\.nodes\[0\]\.kind: cannot load node kind"):
+        parse_config({"nodes": [{"name": "e", "kind": "helpers.nodes:Nope"}]})
+
+
+def test_toml_syntax_error_names_line(tmp_path: Path) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text('rig = "a"\n[zenoh\n')
+    with pytest.raises(ConfigError, match=r"bad\.toml: invalid TOML: .*line 2"):
+        load_config(f)
+
+
+def test_missing_file_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="file not found"):
+        load_config(tmp_path / "nope.toml")
+
+
+def test_deploy_example_validates() -> None:
+    load_config(REPO / "deploy" / "wamrt.toml")
+
+
+def _wamrt(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "wamrt", *args], capture_output=True, text=True, timeout=60)
+
+
+def test_config_check_cli_prints_every_error_and_exits_nonzero(tmp_path: Path) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text('[[arms]]\nname = "left"\ncan = { channel = 1 }\n[runtime]\nlog_level = "loud"\n')
+    r = _wamrt("config", "check", str(f))
+    assert r.returncode == 1
+    lines = r.stderr.strip().splitlines()
+    assert f"{f}: $.arms[0].can.channel: expected str, got int" in lines
+    assert any(line.startswith(f"{f}: $.runtime.log_level: expected one of") for line in lines)
+    assert "Traceback" not in r.stderr
+
+
+def test_config_check_cli_ok(tmp_path: Path) -> None:
+    f = tmp_path / "good.toml"
+    f.write_text('rig = "ok"\n')
+    r = _wamrt("config", "check", str(f))
+    assert r.returncode == 0 and r.stdout.strip() == f"{f}: ok"
