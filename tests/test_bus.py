@@ -149,7 +149,7 @@ async def test_liveliness_tokens(pair: tuple[Bus, Bus]) -> None:
 
 
 async def test_publisher_checks_type_and_is_quiet_after_close(pair: tuple[Bus, Bus]) -> None:
-    server, client = pair
+    _, client = pair
     pub = client.publisher("t/p", Ping)
     with pytest.raises(TypeError, match="publishes Ping, not NodeState"):
         pub.put(NodeState(node="n", kind="k"))  # type: ignore[arg-type]

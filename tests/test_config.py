@@ -26,7 +26,8 @@ def test_file_overrides_only_what_it_says(tmp_path: Path) -> None:
     f.write_text(
         'rig = "bench"\n[zenoh]\nlisten = ["tcp/127.0.0.1:7500"]\n'
         '[[arms]]\nname = "left"\ncan = { interface = "virtual", channel = "arm-left" }\n'
-        '[[nodes]]\nname = "sys"\nkind = "system"\nrestart = { policy = "never" }\noptions = { interval_s = 0.5 }\n'
+        '[[nodes]]\nname = "sys"\nkind = "system"\nrestart = { policy = "never" }\n'
+        "options = { interval_s = 0.5 }\n"
     )
     cfg = load_config(f)
     assert cfg.rig == "bench"
@@ -94,7 +95,10 @@ def test_config_check_cli_prints_every_error_and_exits_nonzero(tmp_path: Path) -
     assert r.returncode == 1
     lines = r.stderr.strip().splitlines()
     assert f"{f}: $.arms[0].can.channel: expected str, got int" in lines
-    assert any(line.startswith(f"{f}: $.runtime.log_level: expected one of") for line in lines)
+    assert (
+        f"{f}: $.runtime.log_level: invalid enum value 'loud' (expected one of: 'debug', 'info', "
+        "'warning', 'error')" in lines
+    )
     assert "Traceback" not in r.stderr
 
 

@@ -108,7 +108,8 @@ def test_watchdog_is_not_petted_while_a_node_stalls(start_daemon, notify_socket)
 def test_critical_node_failure_exits_nonzero_for_systemd_to_restart(start_daemon, notify_socket) -> None:
     nodes = (
         '[[nodes]]\nname = "arm"\nkind = "helpers.nodes:Recorder"\n'
-        'restart = { policy = "on-failure", max_restarts = 1, delay_s = 0.05 }\noptions = { fail_after = 2 }\n'
+        'restart = { policy = "on-failure", max_restarts = 1, delay_s = 0.05 }\n'
+        "options = { fail_after = 2 }\n"
     )
     d = start_daemon(nodes=nodes)
     stopping = notify_socket.wait_for("STOPPING", "1", timeout=20)

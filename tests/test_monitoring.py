@@ -6,13 +6,16 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from conftest import Daemon
 
 from wamrt.cli_codec import decode
 
-ZENOH = shutil.which("zenoh")
+# zenoh-cli's console script: beside this interpreter (a venv that is not activated) or on PATH.
+_BESIDE = Path(sys.executable).parent / "zenoh"
+ZENOH = str(_BESIDE) if _BESIDE.exists() else shutil.which("zenoh")
 
 
 def _zenoh_subscribe(d: Daemon, decoder: str, wanted: int = 3) -> list[str]:

@@ -14,6 +14,7 @@ import socket
 import time
 
 from wamrt import keys
+from wamrt.aio import wait_first
 from wamrt.bus import Bus
 from wamrt.config import Config, NodeConfig, ZenohConfig
 from wamrt.runtime import Runtime
@@ -41,8 +42,9 @@ async def run_demo(duration: float = 3.0) -> int:
     counts: collections.Counter[str] = collections.Counter()
     async with asyncio.TaskGroup() as tg:
         daemon = tg.create_task(runtime.run())
-        while not all(s.came_up.is_set() for s in runtime.supervisors) or not runtime.supervisors:
-            await asyncio.sleep(0.01)
+        await wait_first(runtime.ready.wait(), asyncio.shield(daemon))
+        if daemon.done():  # it could not start: its exception propagates
+            return daemon.result()
         t_up = time.monotonic() - t0
         async with await Bus.open(tool_config(cfg.zenoh), "the demo monitor's session") as monitor:
             sub = monitor.subscribe(f"{keys.rig_prefix(cfg.rig)}/**", None, maxsize=10_000)

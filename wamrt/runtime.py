@@ -25,9 +25,10 @@ import msgspec
 import zenoh
 
 from wamrt import keys, sdnotify
+from wamrt.aio import wait_first
 from wamrt.bus import Bus, Publisher, Request
-from wamrt.config import Config, NodeConfig
-from wamrt.errors import WamrtError
+from wamrt.config import Config, NodeConfig, semantic_errors
+from wamrt.errors import ConfigError, WamrtError
 from wamrt.logs import RateLimitedLog
 from wamrt.messages import NodePhase, NodeState
 from wamrt.node import Node, NodeContext, node_class
@@ -174,6 +175,7 @@ class Runtime:
         self.exit_code = 0
         self.supervisors: list[NodeSupervisor] = []
         self._stop = asyncio.Event()
+        self.ready = asyncio.Event()  # set when every node has had its first bring-up (READY=1)
         self._status_dirty = asyncio.Event()
         self._last_status = ""
         self._unhealthy_log = RateLimitedLog(log, interval=5.0)
@@ -220,6 +222,9 @@ class Runtime:
 
     async def run(self) -> int:
         """Run until SIGTERM/SIGINT (or :meth:`request_stop`); returns the process exit code."""
+        problems = semantic_errors(self.config)  # a Config built in code gets the file's checks too
+        if problems:
+            raise ConfigError("<runtime config>", problems)
         if self.config.runtime.switch_interval_s:
             sys.setswitchinterval(self.config.runtime.switch_interval_s)
         self._bus = await Bus.open(daemon_config(self.config.zenoh), "the daemon's zenoh session")
@@ -259,10 +264,11 @@ class Runtime:
                 if self.stopping:
                     break
                 tasks.append(tg.create_task(sup.run(), name=f"node-{sup.name}"))
-                await _first(sup.came_up.wait(), self._stop.wait())
+                await wait_first(sup.came_up.wait(), self._stop.wait())
             if not self.stopping:
                 log.info("%s", self.status_line())
                 sdnotify.notify("READY=1", sdnotify.status_text(self.status_line()))
+                self.ready.set()
             await self._stop.wait()
             await self._shutdown(tasks)
             for t in services:
@@ -315,14 +321,3 @@ class Runtime:
                 else:
                     self._unhealthy_log.warning("watchdog", f"not petting the systemd watchdog: {line}")
             sdnotify.notify(*fields)
-
-
-async def _first(*aws: object) -> None:
-    """Wait until the first of the awaitables completes; cancel the rest."""
-    tasks = [asyncio.ensure_future(a) for a in aws]  # type: ignore[arg-type]
-    try:
-        await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
-    finally:
-        for t in tasks:
-            t.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import re
 import types
 import typing
-from typing import Any, TypeVar, Union, get_args, get_origin
+from typing import Any, Literal, TypeVar, Union, get_args, get_origin
 
 import msgspec
 
@@ -66,7 +66,20 @@ def collect_errors(value: Any, tp: Any, path: str = "$") -> list[str]:
     try:
         msgspec.convert(value, tp, strict=True)
     except msgspec.ValidationError as err:
-        return [_message(err, path)]
+        message = _message(err, path)
+        choices = _literal_choices(tp)
+        if choices and "enum value" in message:
+            message += f" (expected one of: {', '.join(map(repr, choices))})"
+        return [message]
+    return []
+
+
+def _literal_choices(tp: Any) -> list[Any]:
+    """The allowed values of a ``Literal[...]`` (also inside ``Literal[...] | UnsetType``)."""
+    if get_origin(tp) is Literal:
+        return list(get_args(tp))
+    if get_origin(tp) in (Union, types.UnionType):
+        return [c for a in get_args(tp) for c in _literal_choices(a)]
     return []
 
 

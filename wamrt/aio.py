@@ -1,0 +1,21 @@
+"""Small asyncio helpers shared by the runtime and the tools."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Awaitable
+from typing import Any
+
+
+async def wait_first(*aws: Awaitable[Any]) -> None:
+    """Wait until the first of *aws* completes, then cancel and reap the others.
+
+    Wrap an awaitable in ``asyncio.shield`` to keep it running past this call.
+    """
+    tasks = [asyncio.ensure_future(a) for a in aws]
+    try:
+        await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        for t in tasks:
+            t.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
