@@ -107,3 +107,13 @@ def test_config_check_cli_ok(tmp_path: Path) -> None:
     f.write_text('rig = "ok"\n')
     r = _wamrt("config", "check", str(f))
     assert r.returncode == 0 and r.stdout.strip() == f"{f}: ok"
+
+
+def test_constraints_name_the_field() -> None:
+    data = {"zenoh": {"lease_ms": 5}, "nodes": [{"name": "s", "kind": "system", "stop_timeout_s": 0}]}
+    with pytest.raises(ConfigError) as info:
+        parse_config(data)
+    assert info.value.problems == [
+        "$.zenoh.lease_ms: expected int >= 100",
+        "$.nodes[0].stop_timeout_s: expected float > 0.0",
+    ]

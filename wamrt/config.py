@@ -10,15 +10,18 @@ import os
 import re
 import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import msgspec
-from msgspec import UNSET, UnsetType
+from msgspec import UNSET, Meta, UnsetType
 
 from wamrt.errors import ConfigError
 from wamrt.validation import collect_errors
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+Positive = Annotated[float, Meta(gt=0)]
+NonNegative = Annotated[float, Meta(ge=0)]
 
 # A key-expression chunk: no separators, wildcards or selector characters (zenoh key-expression rules).
 _CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
@@ -41,28 +44,24 @@ class ZenohConfig(Section):
     connect: list[str] | UnsetType = UNSET
     multicast_scouting: bool | UnsetType = UNSET
     gossip_scouting: bool | UnsetType = UNSET
-    lease_ms: int | UnsetType = UNSET
+    lease_ms: Annotated[int, Meta(ge=100)] | UnsetType = UNSET
     config_file: str | None = None
     # Raw zenoh settings by config path, e.g. {"transport/unicast/lowlatency" = true}; applied last.
     options: dict[str, Any] = {}
-
-    def __post_init__(self) -> None:
-        if self.lease_ms is not UNSET and self.lease_ms < 100:
-            raise ValueError("lease_ms must be at least 100")
 
 
 class RestartPolicy(Section):
     """What the runtime does when a node raises (modelled on dora's restart_policy)."""
 
     policy: Literal["never", "on-failure"] = "on-failure"
-    max_restarts: int = 5  # within window_s; one more failure and the node has failed for good
-    window_s: float = 60.0
-    delay_s: float = 0.5  # first back-off, doubled after each failure ...
-    max_delay_s: float = 10.0  # ... up to this
+    max_restarts: Annotated[int, Meta(ge=0)] = 5  # within window_s; one more and the node has failed for good
+    window_s: Positive = 60.0
+    delay_s: NonNegative = 0.5  # first back-off, doubled after each failure ...
+    max_delay_s: NonNegative = 10.0  # ... up to this
 
     def __post_init__(self) -> None:
-        if self.max_restarts < 0 or self.delay_s < 0 or self.max_delay_s < self.delay_s or self.window_s <= 0:
-            raise ValueError("restart needs max_restarts >= 0, window_s > 0 and 0 <= delay_s <= max_delay_s")
+        if self.max_delay_s < self.delay_s:
+            raise ValueError("max_delay_s must not be less than delay_s")
 
 
 class NodeConfig(Section):
@@ -74,14 +73,10 @@ class NodeConfig(Section):
     enabled: bool = True
     critical: bool = True  # when it fails for good, the daemon exits non-zero (systemd restarts it)
     restart: RestartPolicy = msgspec.field(default_factory=RestartPolicy)
-    stall_timeout_s: float = 2.0  # no heartbeat for this long: the node is reported stalled
-    start_timeout_s: float = 10.0
-    stop_timeout_s: float = 3.0
+    stall_timeout_s: Positive = 2.0  # no heartbeat for this long: the node is reported stalled
+    start_timeout_s: Positive = 10.0
+    stop_timeout_s: Positive = 3.0
     options: dict[str, Any] = {}
-
-    def __post_init__(self) -> None:
-        if min(self.stall_timeout_s, self.start_timeout_s, self.stop_timeout_s) <= 0:
-            raise ValueError("stall_timeout_s, start_timeout_s and stop_timeout_s must be positive")
 
 
 class CanConfig(Section):
@@ -105,14 +100,10 @@ class RuntimeConfig(Section):
     """Process-wide settings of the daemon."""
 
     log_level: Literal["debug", "info", "warning", "error"] = "info"
-    status_interval_s: float = 1.0  # node states and system status are published this often
-    shutdown_timeout_s: float = 8.0  # keep below the unit's TimeoutStopSec
+    status_interval_s: Positive = 1.0  # node states and system status are published this often
+    shutdown_timeout_s: Positive = 8.0  # keep below the unit's TimeoutStopSec
     state_dir: str | None = None  # default: $STATE_DIRECTORY (systemd) or ~/.local/state/wamrt
-    switch_interval_s: float | None = None  # sys.setswitchinterval for processes hosting a control loop
-
-    def __post_init__(self) -> None:
-        if self.status_interval_s <= 0 or self.shutdown_timeout_s <= 0:
-            raise ValueError("status_interval_s and shutdown_timeout_s must be positive")
+    switch_interval_s: Positive | None = None  # sys.setswitchinterval for processes hosting a control loop
 
     def resolved_state_dir(self) -> Path:
         if self.state_dir:

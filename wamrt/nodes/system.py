@@ -11,16 +11,13 @@ import msgspec
 
 from wamrt import __version__, keys
 from wamrt.bus import Request
+from wamrt.config import Positive
 from wamrt.messages import SystemStatus
 from wamrt.node import Node
 
 
 class SystemOptions(msgspec.Struct, forbid_unknown_fields=True):
-    interval_s: float = 1.0
-
-    def __post_init__(self) -> None:
-        if self.interval_s <= 0:
-            raise ValueError("interval_s must be positive")
+    interval_s: Positive = 1.0  # seconds between SystemStatus publications
 
 
 class SystemNode(Node):
