@@ -1,0 +1,95 @@
+"""Plants the emulated pucks drive: motor torques in, motor angles out.
+
+:class:`Plant` is the narrow interface (the MuJoCo plant of issue 4 implements it too).
+:class:`JointDynamicsPlant` is the simple one: per-joint inertia and damping, no gravity, mechanical
+stops at the joint limits, coupled to the motors through the arm's ``j2mp`` (puck-protocol.md §7.2).
+"""
+
+from __future__ import annotations
+
+import threading
+from abc import ABC, abstractmethod
+
+import numpy as np
+from numpy.typing import NDArray
+
+from wamrt.drivers.puck.units import Model, dof, j2mp
+
+Array = NDArray[np.float64]
+
+# Joint limits [rad] (wam-model.md §2.3: manual Table 6; J7 at the safe ±2.2).
+JOINT_LOWER = np.array([-2.6, -2.0, -2.8, -0.9, -4.76, -1.6, -2.2])
+JOINT_UPPER = np.array([2.6, 2.0, 2.8, 3.1, 1.24, 1.6, 2.2])
+HOME = np.array([0.0, -2.0, 0.0, 3.13, 0.0, 0.0, 0.0])  # libbarrett's home (wam-model.md §2.6)
+# Rough joint-side inertia (reflected rotor inertia, §3.3, plus a share of the links) and damping.
+INERTIA = np.array([0.75, 0.85, 0.25, 0.2, 0.012, 0.012, 0.002])
+DAMPING = np.array([1.5, 1.5, 0.6, 0.5, 0.05, 0.05, 0.01])
+
+
+class Plant(ABC):
+    """What the emulated pucks act on. Thread-safe: pucks and the stepping clock may be on other threads."""
+
+    model: Model
+
+    @abstractmethod
+    def set_motor_torques(self, tau: Array) -> None:
+        """Motor torques [N·m] to apply from now on (zero for idle motors)."""
+
+    @abstractmethod
+    def step(self, dt: float) -> None:
+        """Advance the plant by *dt* seconds."""
+
+    @abstractmethod
+    def motor_angles(self) -> Array:
+        """Motor angles [rad] (continuous, not wrapped)."""
+
+    @abstractmethod
+    def joint_positions(self) -> Array:
+        """Joint angles [rad]: the ground truth, for tests and monitors."""
+
+
+class JointDynamicsPlant(Plant):
+    """Per-joint ``I q̈ = τ − b q̇`` with stops at the joint limits; semi-implicit Euler in ≤1 ms steps."""
+
+    def __init__(self, model: Model = "wam7w", q0: Array | None = None, max_step: float = 1e-3) -> None:
+        n = dof(model)
+        self.model = model
+        self._j2mp = j2mp(model)
+        self._inertia = INERTIA[:n].copy()
+        self._damping = DAMPING[:n].copy()
+        self._lower, self._upper = JOINT_LOWER[:n], JOINT_UPPER[:n]
+        self._q = np.array(q0 if q0 is not None else HOME[:n], dtype=float)
+        self._qd = np.zeros(n)
+        self._tau_m = np.zeros(n)
+        self._max_step = max_step
+        self._lock = threading.Lock()
+
+    def set_motor_torques(self, tau: Array) -> None:
+        with self._lock:
+            self._tau_m = np.asarray(tau, dtype=float).copy()
+
+    def step(self, dt: float) -> None:
+        with self._lock:
+            tau_j = self._j2mp.T @ self._tau_m  # τ_joint = j2mpᵀ τ_motor (§7.2)
+            remaining = dt
+            while remaining > 1e-12:
+                h = min(remaining, self._max_step)
+                self._qd += h * (tau_j - self._damping * self._qd) / self._inertia
+                self._q += h * self._qd
+                hit = (self._q < self._lower) | (self._q > self._upper)
+                if hit.any():  # a mechanical stop: inelastic
+                    self._q = np.clip(self._q, self._lower, self._upper)
+                    self._qd[hit] = 0.0
+                remaining -= h
+
+    def motor_angles(self) -> Array:
+        with self._lock:
+            return self._j2mp @ self._q
+
+    def joint_positions(self) -> Array:
+        with self._lock:
+            return self._q.copy()
+
+    def joint_velocities(self) -> Array:
+        with self._lock:
+            return self._qd.copy()
