@@ -165,3 +165,33 @@ async def _matched(bus: Bus, key: str) -> None:
         await until(lambda: pub.matching_status.matching)
     finally:
         pub.undeclare()
+
+
+async def test_callback_handler_runs_on_zenoh_thread_and_survives_errors(
+    pair: tuple[Bus, Bus], caplog: pytest.LogCaptureFixture
+) -> None:
+    import threading
+
+    server, client = pair
+    got: list[tuple[int, str]] = []
+    done = threading.Event()
+
+    def fn(r) -> None:  # noqa: ANN001
+        if r.msg.seq == 1:
+            raise RuntimeError("handler bug")
+        got.append((r.msg.seq, threading.current_thread().name))
+        if r.msg.seq == 3:
+            done.set()
+
+    h = server.on("t/cb", Ping, fn)
+    await _matched(client, "t/cb")
+    pub = client.publisher("t/cb", Ping)
+    client.session.put("t/cb", b"junk", encoding=zenoh.Encoding(encoding_of(Ping)))
+    for i in (1, 2, 3):
+        pub.put(Ping(seq=i))
+    assert await asyncio.to_thread(done.wait, 5)
+    assert [seq for seq, _ in got] == [2, 3]
+    assert all(name != threading.main_thread().name for _, name in got)
+    assert (h.received, h.failed, h.undecodable) == (3, 1, 1)
+    assert any("handler for t/cb failed" in r.getMessage() for r in caplog.records)
+    assert any(s.key == "t/cb" and s.undecodable == 1 for s in server.stats())

@@ -59,9 +59,16 @@ class _Decoder:
         self._typed = msgspec.json.Decoder(spec) if spec is not None else None
         self._any: dict[str, msgspec.json.Decoder[Any]] = {}
 
-    @property
-    def needs_encoding(self) -> bool:
-        return self._typed is None
+    def received(self, bus: Bus, sample: zenoh.Sample, key: str) -> Received[Any] | None:
+        """Decode a zenoh sample (on zenoh's thread); an undecodable one is reported and gives None."""
+        payload = sample.payload.to_bytes()
+        encoding = str(sample.encoding) if self._typed is None else ""
+        try:
+            msg = self.decode(payload, encoding)
+        except (msgspec.DecodeError, msgspec.ValidationError) as err:
+            bus._report_undecodable(key, str(sample.encoding), err)
+            return None
+        return Received(key, msg, payload, encoding)
 
     def decode(self, payload: bytes, enc: str) -> Message:
         if self._typed is not None:
@@ -93,6 +100,7 @@ class Subscription(Generic[M]):
         self._bus = bus
         self._loop = bus.loop
         self._decoder = _Decoder(spec)
+        self._concrete = "*" not in key
         self._maxsize = maxsize
         self._drop_oldest = overflow == "drop-oldest"
         self._buf: collections.deque[Received[M]] = collections.deque()
@@ -105,14 +113,9 @@ class Subscription(Generic[M]):
     def _on_sample(self, sample: zenoh.Sample) -> None:
         if sample.kind != zenoh.SampleKind.PUT or self._closed:
             return
-        payload = sample.payload.to_bytes()
-        key = str(sample.key_expr)
-        encoding = str(sample.encoding) if self._decoder.needs_encoding else ""
-        try:
-            msg = self._decoder.decode(payload, encoding)
-        except (msgspec.DecodeError, msgspec.ValidationError) as err:
+        item = self._decoder.received(self._bus, sample, self.key if self._concrete else str(sample.key_expr))
+        if item is None:
             self.undecodable += 1
-            self._bus._report_undecodable(key, str(sample.encoding), err)
             return
         self.received += 1
         buf = self._buf
@@ -121,7 +124,7 @@ class Subscription(Generic[M]):
             if not self._drop_oldest:
                 return
             buf.popleft()
-        buf.append(Received(key, cast(M, msg), payload, encoding))
+        buf.append(item)
         if self._waiter is not None and not self._wake_pending:
             self._wake_pending = True
             try:  # noqa: SIM105 (hot path: cheaper than contextlib.suppress)
@@ -192,6 +195,47 @@ class Subscription(Generic[M]):
         self._bus._forget(self)
 
 
+class Handler(Generic[M]):
+    """A typed callback subscription: *fn* runs on zenoh's subscriber thread, with no asyncio hop.
+
+    For latency-critical paths (relays, watchdogs, a control loop's inputs): *fn* must be short and
+    thread-safe. An exception in *fn* is logged (rate-limited) and counted, never propagated to zenoh.
+    """
+
+    def __init__(self, bus: Bus, key: str, spec: MessageSpec, fn: Callable[[Received[M]], None]) -> None:
+        self.key = key
+        self.received = 0
+        self.undecodable = 0
+        self.failed = 0
+        self._bus = bus
+        self._fn = fn
+        self._decoder = _Decoder(spec)
+        self._concrete = "*" not in key
+        self._zsub = bus.session.declare_subscriber(key, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:  # zenoh thread
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        item = self._decoder.received(self._bus, sample, self.key if self._concrete else str(sample.key_expr))
+        if item is None:
+            self.undecodable += 1
+            return
+        self.received += 1
+        try:
+            self._fn(item)
+        except Exception as err:  # a handler bug must not kill zenoh's thread
+            self.failed += 1
+            self._bus._handler_log.warning(self.key, f"handler for {self.key} failed: {err!r}")
+
+    def stats(self) -> SubscriptionStats:
+        return SubscriptionStats(key=self.key, received=self.received, undecodable=self.undecodable)
+
+    def close(self) -> None:
+        self._bus._discard(self)
+        with contextlib.suppress(zenoh.ZError):
+            self._zsub.undeclare()
+
+
 class Publisher(Generic[M]):
     """A declared publisher of one message type on one key; ``put`` encodes and sends, never blocks."""
 
@@ -245,7 +289,7 @@ class Request(Generic[M]):
         self._query.drop()
 
 
-Handler = Callable[[Request[Any]], Awaitable[Message | Iterable[Message] | None]]
+QueryHandler = Callable[[Request[Any]], Awaitable[Message | Iterable[Message] | None]]
 
 
 class Queryable(Generic[M]):
@@ -287,7 +331,7 @@ class Queryable(Generic[M]):
             return
         self._queue.put_nowait(req)
 
-    async def serve(self, handler: Handler, *, concurrency: int = 8) -> None:
+    async def serve(self, handler: QueryHandler, *, concurrency: int = 8) -> None:
         """Answer queries with *handler* until cancelled; a handler error becomes an error reply."""
         slots = asyncio.Semaphore(concurrency)
         async with asyncio.TaskGroup() as tg:
@@ -296,7 +340,7 @@ class Queryable(Generic[M]):
                 await slots.acquire()
                 tg.create_task(self._handle(req, handler, slots))
 
-    async def _handle(self, req: Request[M], handler: Handler, slots: asyncio.Semaphore) -> None:
+    async def _handle(self, req: Request[M], handler: QueryHandler, slots: asyncio.Semaphore) -> None:
         try:
             result = await handler(req)
             if isinstance(result, Message):
@@ -333,8 +377,9 @@ class Bus:
         self.undecodable = 0
         self.closed = False
         self._undecodable_log = RateLimitedLog(log, interval=5.0)
+        self._handler_log = RateLimitedLog(log, interval=5.0)
         self._subs: list[Subscription[Any]] = []
-        self._closables: list[Publisher[Any] | Queryable[Any] | zenoh.LivelinessToken] = []
+        self._closables: list[Publisher[Any] | Queryable[Any] | Handler[Any] | zenoh.LivelinessToken] = []
         self._lock = threading.Lock()
 
     @classmethod
@@ -371,7 +416,7 @@ class Bus:
         key: str,
         spec: type[M] | types.UnionType | None = None,
         *,
-        maxsize: int = 256,
+        maxsize: int = 1024,
         overflow: Overflow = "drop-oldest",
     ) -> Subscription[M]:
         """Subscribe to *key*; *spec* is the message class (or a union), ``None`` for any wamrt message."""
@@ -379,6 +424,14 @@ class Bus:
         with self._lock:
             self._subs.append(sub)
         return sub
+
+    def on(
+        self, key: str, spec: type[M] | types.UnionType | None, fn: Callable[[Received[M]], None]
+    ) -> Handler[M]:
+        """Call *fn* with every decoded message on *key*, on zenoh's thread (see :class:`Handler`)."""
+        h: Handler[M] = Handler(self, key, spec, fn)
+        self._closables.append(h)
+        return h
 
     def _forget(self, sub: Subscription[Any]) -> None:
         with self._lock:
@@ -391,7 +444,8 @@ class Bus:
 
     def stats(self) -> list[SubscriptionStats]:
         with self._lock:
-            return [s.stats() for s in self._subs]
+            subs = [s.stats() for s in self._subs]
+        return subs + [h.stats() for h in self._closables if isinstance(h, Handler)]
 
     # -- query -------------------------------------------------------------------------------------
     def queryable(

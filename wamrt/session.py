@@ -22,12 +22,12 @@ Role = Literal["daemon", "tool"]
 _ANY_HOST = re.compile(r"^(?P<proto>tcp|udp|tls|quic)/(?:0\.0\.0\.0|\[::\]|\[::0\])(?P<port>:\d+)")
 
 
-_RUST_LOCATION = re.compile(r"\s+at \S+\.rs:\d+\.?\s*$")
+_RUST_LOCATION = re.compile(r"\s+at \S+\.rs:\d+\.?")
 
 
 def zenoh_error_text(err: Exception) -> str:
     """A ZError's message without the Rust source location zenoh appends."""
-    return _RUST_LOCATION.sub("", str(err)).strip()
+    return " ".join(_RUST_LOCATION.sub("", str(err)).split())
 
 
 def _insert(cfg: zenoh.Config, path: str, value: Any) -> None:

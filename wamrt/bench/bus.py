@@ -3,10 +3,12 @@
 For each mode an echo child (:mod:`wamrt.bench.echo`) listens on its own loopback TCP port and this
 process connects to it as a zenoh client. Latency: ``count`` round trips of a typed
 ``Ping(seq, t_ns, pad="x"*150)``, one at a time (``raw``: zenoh callback → ``SimpleQueue`` → main thread;
-``wamrt``: ``Publisher.put`` → ``await Subscription.recv()``), in alternating rounds (raw, wamrt, raw, ...)
+``wamrt``: ``Publisher.put`` → ``await Subscription.recv()``; ``callback``: ``Publisher.put`` → a typed
+``Bus.on`` handler on zenoh's thread, no asyncio hop), in alternating rounds (raw, wamrt, raw, ...)
 because the VM is noisy; the figures are medians of the per-round percentiles. Throughput: ``Ping``
-messages are put on ``bench/flood`` as fast as possible for ``seconds`` with ``CongestionControl.BLOCK``,
-then the child reports how many it received and between which arrival times (the receiver-side rate).
+messages are put on ``bench/flood`` with ``CongestionControl.BLOCK`` for ``seconds``, once flat out and
+once paced at the target rate, then the child reports how many it received (and how many its bounded
+buffer dropped) and between which arrival times: the receiver-side rate.
 
 Targets (issue): the wamrt layer adds < 50 µs to the p50 round trip and sustains >= 50,000 typed
 messages/s between processes.
@@ -45,15 +47,16 @@ from wamrt.session import open_session, tool_config
 
 from .echo import COUNT, FLOOD, PING, PONG
 
-MODES = ("raw", "wamrt")
-LABELS = {"raw": "raw zenoh", "wamrt": "wamrt bus"}
+MODES = ("raw", "wamrt", "callback")
+LABELS = {"raw": "raw zenoh", "wamrt": "wamrt bus", "callback": "wamrt cb"}
 PAD = "x" * 150
 WARMUP = 200
 TARGET_ADDED_P50_US = 50.0
 TARGET_RATE = 50_000.0
 READY_TIMEOUT_S = 20.0
 RTT_TIMEOUT_S = 1.0  # one round trip taking longer than this counts as lost
-FLOOD_BATCH = 500  # puts between clock reads in the flood loop
+FLOOD_BATCH = 500  # puts between clock reads in the flat-out flood loop
+ECHO_FLOOD_MAXSIZE = 1024  # the echo's typed flood subscription buffer: Bus.subscribe's default
 
 _perf = time.perf_counter_ns
 
@@ -105,6 +108,32 @@ def wait_delivered(poll: Callable[[], dict[str, Any]], sent: int, timeout: float
     return last
 
 
+def send_for(put_one: Callable[[int], None], seconds: float, rate: float | None = None) -> tuple[int, float]:
+    """Call ``put_one(seq)`` for *seconds*: flat out, or paced at *rate* msgs/s (bursts every ~0.5 ms).
+
+    Returns (messages sent, elapsed seconds). Runs on the caller's thread and blocks it, on purpose.
+    """
+    clock = time.perf_counter
+    sent = 0
+    start = clock()
+    end = start + seconds
+    if rate is None:
+        while True:
+            for _ in range(FLOOD_BATCH):
+                sent += 1
+                put_one(sent)
+            if clock() >= end:
+                break
+    else:
+        while (now := clock()) < end:
+            due = min(int((now - start) * rate), int(seconds * rate))
+            while sent < due:
+                sent += 1
+                put_one(sent)
+            time.sleep(0.0005)
+    return sent, clock() - start
+
+
 def flood_result(sent: int, elapsed: float, got: dict[str, Any]) -> dict[str, Any]:
     count = int(got["count"])
     span = float(got["last"]) - float(got["first"])
@@ -127,7 +156,17 @@ class Child:
         self.mode = mode
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "wamrt.bench.echo", "--mode", mode, "--listen", self.endpoint],
+            [
+                sys.executable,
+                "-m",
+                "wamrt.bench.echo",
+                "--mode",
+                mode,
+                "--listen",
+                self.endpoint,
+                "--flood-maxsize",
+                str(ECHO_FLOOD_MAXSIZE),
+            ],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
         )
@@ -146,7 +185,7 @@ class Child:
                 chunk = os.read(fd, 4096)
                 if not chunk:
                     rc = self.proc.wait(timeout=5)
-                    raise WamrtError(f"echo child ({self.mode}) exited with {rc} before it was ready")
+                    raise ChildExited(f"echo child ({self.mode}) exited with {rc} before it was ready")
                 seen += chunk
 
     def stop(self) -> None:
@@ -164,15 +203,27 @@ class Child:
             self.proc.stdout.close()
 
 
+class ChildExited(WamrtError):
+    """The echo child exited before it was ready (e.g. its port was taken after :func:`free_port`)."""
+
+
 @contextlib.contextmanager
-def children() -> Iterator[dict[str, Child]]:
+def children(attempts: int = 3) -> Iterator[dict[str, Child]]:
     """Both echo children, started together and stopped whatever happens."""
     started: dict[str, Child] = {}
     try:
         for mode in MODES:
             started[mode] = Child(mode)
-        for child in started.values():
-            child.wait_ready()
+        for mode in MODES:
+            for attempt in range(attempts):
+                try:
+                    started[mode].wait_ready()
+                    break
+                except ChildExited:
+                    if attempt == attempts - 1:
+                        raise
+                    started[mode].stop()
+                    started[mode] = Child(mode)  # on a new port
         yield started
     finally:
         for child in started.values():
@@ -218,22 +269,14 @@ class RawSide:
                 out.append(rtt)
         return out, lost
 
-    def flood(self, seconds: float) -> dict[str, Any]:
+    def flood(self, seconds: float, rate: float | None = None) -> dict[str, Any]:
+        """Put pre-encoded ``Ping`` bytes on the flood key (BLOCK), flat out or at *rate*."""
         pub = self.session.declare_publisher(FLOOD, congestion_control=zenoh.CongestionControl.BLOCK)
         try:
             query_count(self.session, reset=True)
             payload = self._enc.encode(Ping(seq=1, t_ns=_perf(), pad=PAD))
             put = pub.put
-            sent = 0
-            start = time.perf_counter()
-            end = start + seconds
-            while True:
-                for _ in range(FLOOD_BATCH):
-                    put(payload)
-                sent += FLOOD_BATCH
-                if time.perf_counter() >= end:
-                    break
-            elapsed = time.perf_counter() - start
+            sent, elapsed = send_for(lambda _seq: put(payload), seconds, rate)
             got = wait_delivered(lambda: query_count(self.session), sent)
         finally:
             pub.undeclare()
@@ -256,6 +299,47 @@ def _warm_up(trip: Callable[[], float | None], n: int, limit_s: float = 15.0) ->
             ok += 1
         elif time.monotonic() > deadline:
             raise WamrtError(f"no echo after {limit_s:.0f} s of warm-up")
+
+
+# -- wamrt typed callbacks (Bus.on) -------------------------------------------------------------------
+class CallbackSide(RawSide):
+    """wamrt's typed bus without the asyncio hop: ``Publisher.put`` and a ``Bus.on`` handler."""
+
+    def __init__(self, bus: Bus) -> None:  # not RawSide's: that would open a raw session
+        self.bus = bus
+        self.session = bus.session
+        self._pongs: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+        put = self._pongs.put
+        self._handler = bus.on(PONG, Ping, lambda r: put(r.payload))
+        self._typed_pub = bus.publisher(PING, Ping)
+        self._seq = 0
+
+    def _round_trip(self, timeout: float) -> float | None:
+        self._seq += 1
+        msg = Ping(seq=self._seq, t_ns=_perf(), pad=PAD)
+        get = self._pongs.get
+        t0 = _perf()
+        self._typed_pub.put(msg)
+        try:
+            while msgspec.json.decode(get(timeout=timeout), type=Ping).seq != msg.seq:
+                pass
+        except queue.Empty:
+            return None
+        return (_perf() - t0) / 1000.0
+
+    def flood(self, seconds: float, rate: float | None = None) -> dict[str, Any]:
+        pub = self.bus.publisher(FLOOD, Ping, congestion_control=zenoh.CongestionControl.BLOCK)
+        try:
+            query_count(self.session, reset=True)
+            put = pub.put
+            sent, elapsed = send_for(lambda seq: put(Ping(seq=seq, t_ns=_perf(), pad=PAD)), seconds, rate)
+            got = wait_delivered(lambda: query_count(self.session), sent)
+        finally:
+            pub.close()
+        return flood_result(sent, elapsed, got)
+
+    def close(self) -> None:
+        self._handler.close()
 
 
 # -- wamrt bus side ----------------------------------------------------------------------------------
@@ -290,42 +374,40 @@ class WamrtSide:
 
     async def rtts(self, count: int, warmup: int = WARMUP) -> tuple[list[float], int]:
         await self._warm_up(warmup)
-        sub, pub = self._sub, self._pub
         out: list[float] = []
         # No per-recv timeout (that would time asyncio.timeout too): one deadline for the whole round.
-        async with asyncio.timeout(10.0 + count * 0.01):
-            for _ in range(count):
-                self._seq += 1
-                seq = self._seq
-                msg = Ping(seq=seq, t_ns=_perf(), pad=PAD)
-                t0 = _perf()
-                pub.put(msg)
-                while (await sub.recv()).msg.seq != seq:
-                    pass
-                out.append((_perf() - t0) / 1000.0)
+        try:
+            async with asyncio.timeout(10.0 + count * 0.01):
+                await self._timed(count, out)
+        except TimeoutError:
+            raise WamrtError(f"wamrt round trips: no pong after {len(out)} of {count}") from None
         return out, 0
 
-    async def flood(self, seconds: float) -> dict[str, Any]:
+    async def _timed(self, count: int, out: list[float]) -> None:
+        sub, pub = self._sub, self._pub
+        for _ in range(count):
+            self._seq += 1
+            seq = self._seq
+            msg = Ping(seq=seq, t_ns=_perf(), pad=PAD)
+            t0 = _perf()
+            pub.put(msg)
+            while (await sub.recv()).msg.seq != seq:  # skip a late pong of a warm-up ping
+                pass
+            out.append((_perf() - t0) / 1000.0)
+
+    async def flood(self, seconds: float, rate: float | None = None) -> dict[str, Any]:
+        """Put typed ``Ping`` messages through a wamrt ``Publisher`` (BLOCK), flat out or at *rate*."""
         session = self.bus.session
         pub = self.bus.publisher(FLOOD, Ping, congestion_control=zenoh.CongestionControl.BLOCK)
         try:
             await asyncio.to_thread(query_count, session, True)
             put = pub.put
-            seq = 0
-            start = time.perf_counter()
-            end = start + seconds
             # Blocks the loop for the whole run on purpose: nothing else runs here, and BLOCK puts may wait.
-            while True:
-                for _ in range(FLOOD_BATCH):
-                    seq += 1
-                    put(Ping(seq=seq, t_ns=_perf(), pad=PAD))
-                if time.perf_counter() >= end:
-                    break
-            elapsed = time.perf_counter() - start
-            got = await asyncio.to_thread(wait_delivered, lambda: query_count(session), seq)
+            sent, elapsed = send_for(lambda seq: put(Ping(seq=seq, t_ns=_perf(), pad=PAD)), seconds, rate)
+            got = await asyncio.to_thread(wait_delivered, lambda: query_count(session), sent)
         finally:
             pub.close()
-        return flood_result(seq, elapsed, got)
+        return flood_result(sent, elapsed, got)
 
 
 # -- the run -------------------------------------------------------------------------------------------
@@ -333,62 +415,70 @@ def _median_figures(rounds: list[dict[str, float]]) -> dict[str, float]:
     return {k: statistics.median(r[k] for r in rounds) for k in ("p50", "p90", "p99", "max")}
 
 
-def run(count: int, seconds: float, rounds: int, flood_rounds: int) -> dict[str, Any]:
-    """Measure everything; returns the result document (see :func:`main`)."""
+def _say(text: str) -> None:
+    print(text, flush=True)
+
+
+def run(count: int, seconds: float, rounds: int) -> dict[str, Any]:
+    """Measure everything; returns the result document that :func:`main` prints and writes."""
     payload_bytes = len(msgspec.json.encode(Ping(seq=count, t_ns=time.perf_counter_ns(), pad=PAD)))
     lat: dict[str, list[dict[str, float]]] = {m: [] for m in MODES}
     lost: dict[str, int] = dict.fromkeys(MODES, 0)
-    flood: dict[str, list[dict[str, Any]]] = {m: [] for m in MODES}
+    thr: dict[str, dict[str, dict[str, Any]]] = {"max": {}, "paced": {}}
     t_start = time.monotonic()
     with children() as kids, asyncio.Runner() as runner:
         raw = RawSide(kids["raw"].endpoint)
         wam: WamrtSide | None = None
+        cb: CallbackSide | None = None
         try:
             wam = runner.run(WamrtSide.open(kids["wamrt"].endpoint))
+            cb_bus = runner.run(Bus.open(tool_config(ZenohConfig(), connect=[kids["callback"].endpoint])))
+            cb = CallbackSide(cb_bus)
+            sync = {"raw": raw, "callback": cb}
             for i in range(rounds):
                 for mode in MODES:
                     gc.collect()
-                    if mode == "raw":
-                        samples, n_lost = raw.rtts(count)
-                    else:
-                        samples, n_lost = runner.run(wam.rtts(count))
-                    lat[mode].append(percentiles(samples))
+                    samples, n_lost = sync[mode].rtts(count) if mode in sync else runner.run(wam.rtts(count))
+                    fig = percentiles(samples)
+                    lat[mode].append(fig)
                     lost[mode] += n_lost
-                    print(
-                        f"  round {i + 1}/{rounds} {LABELS[mode]:<9}  p50 {lat[mode][-1]['p50']:7.1f} µs"
-                        f"  p99 {lat[mode][-1]['p99']:7.1f} µs",
-                        flush=True,
-                    )
-            for i in range(flood_rounds):
+                    what = f"round {i + 1}/{rounds}  {LABELS[mode]:<9}"
+                    _say(f"  {what}  p50 {fig['p50']:6.1f} µs  p99 {fig['p99']:6.1f} µs")
+            for kind, rate in (("max", None), ("paced", TARGET_RATE)):
                 for mode in MODES:
                     gc.collect()
-                    res = raw.flood(seconds) if mode == "raw" else runner.run(wam.flood(seconds))
-                    flood[mode].append(res)
-                    print(
-                        f"  flood {i + 1}/{flood_rounds} {LABELS[mode]:<9}  sent {res['sent']:>9,}"
-                        f"  delivered {res['delivered']:>9,}  {res['receiver_rate']:>11,.0f} msg/s",
-                        flush=True,
+                    res = (
+                        sync[mode].flood(seconds, rate)
+                        if mode in sync
+                        else runner.run(wam.flood(seconds, rate))
+                    )
+                    thr[kind][mode] = res
+                    _say(
+                        f"  flood {kind:<5}  {LABELS[mode]:<9}  sent {res['sent']:>9,}  delivered"
+                        f" {res['delivered']:>9,}  {res['receiver_rate']:>9,.0f} msg/s"
                     )
         finally:
             raw.close()
+            if cb is not None:
+                cb.close()
+                runner.run(cb.bus.close())
             if wam is not None:
                 runner.run(wam.bus.close())
 
     latency = {
-        m: {**_median_figures(lat[m]), "lost": lost[m], "rounds": lat[m], "samples_per_round": count}
+        m: {**_median_figures(lat[m]), "lost": lost[m], "samples_per_round": count, "rounds": lat[m]}
         for m in MODES
     }
-    throughput: dict[str, Any] = {}
-    for m in MODES:
-        best = sorted(flood[m], key=lambda r: r["receiver_rate"])[len(flood[m]) // 2]  # the median run
-        throughput[m] = {
-            **best,
-            "receiver_rate_median": statistics.median(r["receiver_rate"] for r in flood[m]),
-        }
-        throughput[m]["runs"] = flood[m]
     added = latency["wamrt"]["p50"] - latency["raw"]["p50"]
-    raw_rate = throughput["raw"]["receiver_rate_median"]
-    wam_rate = throughput["wamrt"]["receiver_rate_median"]
+    added_cb = latency["callback"]["p50"] - latency["raw"]["p50"]
+    per_round = [w["p50"] - r["p50"] for r, w in zip(lat["raw"], lat["wamrt"], strict=True)]
+    raw_rate = thr["max"]["raw"]["receiver_rate"]
+    wam_max, wam_paced = thr["max"]["wamrt"], thr["paced"]["wamrt"]
+    sustained = (
+        wam_paced["lost"] == 0
+        and wam_paced["sender_rate"] >= 0.98 * TARGET_RATE
+        and wam_max["receiver_rate"] >= TARGET_RATE
+    )
     return {
         "benchmark": "bus",
         "timestamp": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -405,25 +495,27 @@ def run(count: int, seconds: float, rounds: int, flood_rounds: int) -> dict[str,
             "rounds": rounds,
             "warmup": WARMUP,
             "flood_seconds": seconds,
-            "flood_rounds": flood_rounds,
+            "paced_rate": TARGET_RATE,
             "payload_bytes": payload_bytes,
             "encoding": encoding_of(Ping),
             "transport": "tcp/127.0.0.1, client -> peer",
             "flood_congestion_control": "BLOCK",
+            "echo_flood_maxsize": ECHO_FLOOD_MAXSIZE,
         },
         "latency_us": latency,
         "added_p50_us": added,
-        "added_p50_us_per_round": [
-            w["p50"] - r["p50"] for r, w in zip(lat["raw"], lat["wamrt"], strict=True)
-        ],
+        "added_p50_us_per_round": per_round,
         "added_p99_us": latency["wamrt"]["p99"] - latency["raw"]["p99"],
-        "throughput": throughput,
-        "throughput_ratio": wam_rate / raw_rate if raw_rate > 0 else 0.0,
+        "added_p50_callback_us": added_cb,
+        "added_p99_callback_us": latency["callback"]["p99"] - latency["raw"]["p99"],
+        "throughput": thr,
+        "throughput_ratio": wam_max["receiver_rate"] / raw_rate if raw_rate > 0 else 0.0,
         "targets": {
             "added_p50_us_below": TARGET_ADDED_P50_US,
             "wamrt_msgs_per_s_at_least": TARGET_RATE,
             "added_p50_met": added < TARGET_ADDED_P50_US,
-            "throughput_met": wam_rate >= TARGET_RATE and throughput["wamrt"]["lost"] == 0,
+            "added_p50_callback_met": added_cb < TARGET_ADDED_P50_US,
+            "throughput_met": sustained,
         },
         "duration_s": time.monotonic() - t_start,
     }
@@ -441,38 +533,45 @@ def report(doc: dict[str, Any]) -> str:
     p, lat, thr, tg = doc["params"], doc["latency_us"], doc["throughput"], doc["targets"]
     lines = [
         "",
-        f"round trip: {p['count']} x {p['rounds']} rounds, Ping {p['payload_bytes']} B JSON, "
-        f"{p['transport']} (median of per-round percentiles)",
-        f"  {'':<10} {'p50 µs':>9} {'p90 µs':>9} {'p99 µs':>9} {'max µs':>9}  {'lost':>4}  per-round p50",
+        f"round trip: {p['count']} x {p['rounds']} alternating rounds, Ping {p['payload_bytes']} B JSON,"
+        f" {p['transport']}",
+        "  (figures are medians of the per-round figures)",
+        f"  {'':<10} {'p50 µs':>8} {'p90 µs':>8} {'p99 µs':>8} {'max µs':>8} {'lost':>5}   p50 per round",
     ]
     for m in MODES:
         r = lat[m]
-        per = " / ".join(f"{x['p50']:.0f}" for x in r["rounds"])
+        per = " ".join(f"{x['p50']:.0f}" for x in r["rounds"])
         lines.append(
-            f"  {LABELS[m]:<10} {r['p50']:9.1f} {r['p90']:9.1f} {r['p99']:9.1f} {r['max']:9.0f}"
-            f"  {r['lost']:>4}  {per}"
+            f"  {LABELS[m]:<10} {r['p50']:8.1f} {r['p90']:8.1f} {r['p99']:8.1f} {r['max']:8.0f}"
+            f" {r['lost']:>5}   {per}"
         )
-    ok = "met" if tg["added_p50_met"] else "MISSED"
+    spread = doc["added_p50_us_per_round"]
     lines += [
         f"  added by wamrt: p50 {doc['added_p50_us']:+.1f} µs"
-        f" (target < {tg['added_p50_us_below']:.0f}: {ok}), p99 {doc['added_p99_us']:+.1f} µs",
+        f" (per round {min(spread):+.0f} .. {max(spread):+.0f}),"
+        f" p99 {doc['added_p99_us']:+.1f} µs; target p50 < {tg['added_p50_us_below']:.0f} µs:"
+        f" {'met' if tg['added_p50_met'] else 'MISSED'} (asyncio subscriptions)",
+        f"  added by wamrt cb: p50 {doc['added_p50_callback_us']:+.1f} µs,"
+        f" p99 {doc['added_p99_callback_us']:+.1f} µs; target p50 < {tg['added_p50_us_below']:.0f} µs:"
+        f" {'met' if tg['added_p50_callback_met'] else 'MISSED'} (Bus.on typed callbacks)",
         "",
-        f"throughput: {p['flood_seconds']:g} s flood x {p['flood_rounds']}, CongestionControl.BLOCK, "
-        "receiver-side rate (first -> last arrival)",
-        f"  {'':<10} {'sent':>10} {'sent/s':>10} {'delivered':>10} {'lost':>8} {'buf drop':>8}"
+        f"throughput: {p['flood_seconds']:g} s per run, CongestionControl.BLOCK, echo buffer"
+        f" {p['echo_flood_maxsize']}; recv msg/s = first -> last arrival in the echo",
+        f"  {'':<22} {'sent':>10} {'sent/s':>10} {'delivered':>10} {'lost':>8} {'buf drop':>8}"
         f" {'recv msg/s':>11}",
     ]
-    for m in MODES:
-        t = thr[m]
-        lines.append(
-            f"  {LABELS[m]:<10} {t['sent']:>10,} {t['sender_rate']:>10,.0f} {t['delivered']:>10,}"
-            f" {t['lost']:>8,} {t['dropped_by_receiver']:>8,}"
-            f" {t['receiver_rate_median']:>11,.0f}"
-        )
-    ok = "met" if tg["throughput_met"] else "MISSED"
+    for kind, title in (("max", "flat out"), ("paced", f"at {p['paced_rate']:,.0f}/s")):
+        for m in MODES:
+            t = thr[kind][m]
+            lines.append(
+                f"  {LABELS[m] + ' ' + title:<22} {t['sent']:>10,} {t['sender_rate']:>10,.0f}"
+                f" {t['delivered']:>10,} {t['lost']:>8,} {t['dropped_by_receiver']:>8,}"
+                f" {t['receiver_rate']:>11,.0f}"
+            )
     lines += [
-        f"  wamrt/raw: {doc['throughput_ratio']:.2f}; wamrt {thr['wamrt']['receiver_rate_median']:,.0f} msg/s"
-        f" (target >= {tg['wamrt_msgs_per_s_at_least']:,.0f} with nothing lost: {ok})",
+        f"  wamrt/raw flat out: {doc['throughput_ratio']:.2f};"
+        f" target >= {tg['wamrt_msgs_per_s_at_least']:,.0f}"
+        f" typed msgs/s, nothing lost at that rate: {'met' if tg['throughput_met'] else 'MISSED'}",
         f"  ({doc['duration_s']:.1f} s in all)",
     ]
     return "\n".join(lines)
@@ -496,18 +595,13 @@ def write_json(doc: dict[str, Any], out: str) -> Path:
 
 
 def main(
-    count: int = 5000,
-    seconds: float = 3.0,
-    out: str = "bench/results/bus.json",
-    rounds: int = 3,
-    flood_rounds: int = 1,
+    count: int = 5000, seconds: float = 3.0, out: str = "bench/results/bus.json", rounds: int = 5
 ) -> int:
-    """Run the benchmark, print the figures, write the JSON to *out*; 0 when it ran (targets or not)."""
-    if count < 1 or seconds <= 0 or rounds < 1 or flood_rounds < 1:
-        raise WamrtError("bench bus needs count >= 1, seconds > 0, rounds >= 1 and flood_rounds >= 1")
-    print("wamrt bench bus: raw zenoh-python vs wamrt's bus, two processes over tcp/127.0.0.1", flush=True)
-    doc = run(count, seconds, rounds, flood_rounds)
+    """Run the benchmark, print the figures and write the JSON to *out*; 0 when it ran, targets met or not."""
+    if count < 1 or seconds <= 0 or rounds < 1:
+        raise WamrtError("bench bus needs count >= 1, seconds > 0 and rounds >= 1")
+    _say("wamrt bench bus: raw zenoh-python vs wamrt's bus layer, two processes over tcp/127.0.0.1")
+    doc = run(count, seconds, rounds)
     print(report(doc))
-    path = write_json(doc, out)
-    print(f"wrote {path}")
+    print(f"wrote {write_json(doc, out)}")
     return 0

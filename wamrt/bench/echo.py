@@ -29,6 +29,7 @@ import zenoh
 
 from wamrt.bus import Bus
 from wamrt.config import ZenohConfig
+from wamrt.errors import WamrtError
 from wamrt.messages import Ping
 from wamrt.session import daemon_config, open_session
 
@@ -62,8 +63,8 @@ class FloodCounter:
             query.reply(COUNT, json.dumps(body).encode())
 
 
-async def _until_stopped() -> None:
-    """Return on SIGTERM / SIGINT or when stdin reaches EOF (the parent went away)."""
+def _stop_event() -> asyncio.Event:
+    """An event set on SIGTERM / SIGINT or when stdin reaches EOF (the parent went away)."""
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
@@ -82,7 +83,7 @@ async def _until_stopped() -> None:
     # stdin not pollable (a regular file, /dev/null): signals only
     with contextlib.suppress(OSError, ValueError, NotImplementedError):
         loop.add_reader(fd, on_stdin)
-    await stop.wait()
+    return stop
 
 
 def _ready() -> None:
@@ -92,13 +93,17 @@ def _ready() -> None:
 
 async def run_raw(cfg: zenoh.Config) -> None:
     """Echo and count with plain zenoh-python callbacks (each subscriber on its own Python thread)."""
+    stop = _stop_event()
     session = await asyncio.to_thread(open_session, cfg, "bench echo session")
     counter = FloodCounter()
     try:
         pong = session.declare_publisher(PONG)
 
         def on_ping(sample: zenoh.Sample) -> None:
-            pong.put(sample.payload.to_bytes())
+            try:  # noqa: SIM105 (hot path: cheaper than contextlib.suppress)
+                pong.put(sample.payload.to_bytes())
+            except zenoh.ZError:  # a ping still in flight while the session closes
+                pass
 
         def on_flood(sample: zenoh.Sample) -> None:
             sample.payload.to_bytes()  # what any consumer does: copy the bytes out of zenoh
@@ -110,7 +115,7 @@ async def run_raw(cfg: zenoh.Config) -> None:
             session.declare_queryable(COUNT, counter.on_query),
         ]
         _ready()
-        await _until_stopped()
+        await stop.wait()
         for h in handles:
             with contextlib.suppress(zenoh.ZError):
                 h.undeclare()
@@ -121,6 +126,7 @@ async def run_raw(cfg: zenoh.Config) -> None:
 
 async def run_wamrt(cfg: zenoh.Config, flood_maxsize: int) -> None:
     """Echo and count through wamrt's typed bus: decoded ``Ping`` in, ``Ping`` out, in coroutines."""
+    stop = _stop_event()
     counter = FloodCounter()
     async with await Bus.open(cfg, "bench echo session") as bus:
         pings = bus.subscribe(PING, Ping)
@@ -146,7 +152,7 @@ async def run_wamrt(cfg: zenoh.Config, flood_maxsize: int) -> None:
         tasks = [asyncio.create_task(echo()), asyncio.create_task(count())]
         _ready()
         try:
-            await _until_stopped()
+            await stop.wait()
         finally:
             for t in tasks:
                 t.cancel()
@@ -155,19 +161,41 @@ async def run_wamrt(cfg: zenoh.Config, flood_maxsize: int) -> None:
                 q.undeclare()
 
 
+async def run_callback(cfg: zenoh.Config) -> None:
+    """Echo and count through wamrt's typed callback handlers (``Bus.on``): no asyncio hop."""
+    stop = _stop_event()
+    counter = FloodCounter()
+    async with await Bus.open(cfg, "bench echo session") as bus:
+        pong = bus.publisher(PONG, Ping)
+        bus.on(PING, Ping, lambda r: pong.put(r.msg))
+        bus.on(FLOOD, Ping, lambda r: counter.hit())
+        q = bus.session.declare_queryable(COUNT, counter.on_query)
+        _ready()
+        try:
+            await stop.wait()
+        finally:
+            with contextlib.suppress(zenoh.ZError):
+                q.undeclare()
+
+
+RUNNERS = {"raw": run_raw, "wamrt": run_wamrt, "callback": run_callback}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m wamrt.bench.echo", description=__doc__.splitlines()[0])
-    p.add_argument("--mode", choices=["raw", "wamrt"], required=True)
+    p.add_argument("--mode", choices=sorted(RUNNERS), required=True)
     p.add_argument("--listen", required=True, metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7450")
     p.add_argument("--flood-maxsize", type=int, default=256, help="wamrt mode: flood subscription buffer")
     args = p.parse_args(argv)
     if not args.listen.startswith(("tcp/127.", "tcp/localhost:", "unixsock-stream/")):
         p.error("--listen must be a loopback endpoint")
     cfg = daemon_config(ZenohConfig(listen=[args.listen], multicast_scouting=False, gossip_scouting=False))
-    if args.mode == "raw":
-        asyncio.run(run_raw(cfg))
-    else:
-        asyncio.run(run_wamrt(cfg, args.flood_maxsize))
+    try:
+        runner = RUNNERS[args.mode]
+        asyncio.run(runner(cfg, args.flood_maxsize) if args.mode == "wamrt" else runner(cfg))  # type: ignore[operator]
+    except WamrtError as err:
+        print(f"wamrt.bench.echo ({args.mode}): error: {err}", file=sys.stderr)
+        return 2
     return 0
 
 
