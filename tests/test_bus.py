@@ -176,7 +176,7 @@ async def test_callback_handler_runs_on_zenoh_thread_and_survives_errors(
     got: list[tuple[int, str]] = []
     done = threading.Event()
 
-    def fn(r) -> None:  # noqa: ANN001
+    def fn(r) -> None:
         if r.msg.seq == 1:
             raise RuntimeError("handler bug")
         got.append((r.msg.seq, threading.current_thread().name))

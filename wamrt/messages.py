@@ -115,3 +115,36 @@ class Ping(Message):
     seq: int
     t_ns: int = 0
     pad: str = ""
+
+
+# -- arm messages ----------------------------------------------------------------------------------
+
+SafetyModeName = Literal["ESTOP", "IDLE", "ACTIVE"]
+PendantAction = Literal["idle", "activate", "estop", "release"]
+
+
+class SafetyStatus(Message):
+    """The safety module of an arm, on ``wamrt/{rig}/arm/{arm}/safety`` (on change and at 1 Hz).
+
+    ``levels`` are the PEN status fields (velocity, torque, voltage, heartbeat, other): SAFE, WARNING or
+    FAULT; ``faults`` lists the latched ones; ``display`` is the pendant's 7-segment character.
+    """
+
+    arm: str
+    mode: SafetyModeName
+    levels: dict[str, str] = {}
+    faults: list[str] = []
+    last_error: str | None = None
+    display: str = ""
+    estop_latched: bool = False
+    zeroed: bool = False
+    bus_voltage: float = 0.0
+    speed: float = 0.0
+    seq: int = 0
+    stamp: float = 0.0
+
+
+class PendantCommand(Message):
+    """An operator's pendant action, sent to the emulator's ``wamrt/{rig}/arm/{arm}/pendant`` queryable."""
+
+    action: PendantAction

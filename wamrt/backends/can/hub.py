@@ -1,0 +1,278 @@
+"""One CAN bus inside this process: participants attach, every frame reaches all of them but its sender.
+
+A :class:`CanHub` is what a socketcand bus name stands for in :class:`~.socketcand.SocketcandServer`, and
+what an in-process participant (the emulated arm, a recorder, a test) attaches to. Delivery is a direct
+call in the sending thread: there is no queue and no event-loop hop on an idle bus. SocketCAN semantics:
+the sender does not see its own frame.
+
+With ``limit=True`` the hub also behaves like a bus of finite capacity (:class:`~.accounting.BitBudget`):
+frames are booked one after another at the bitrate. A frame that finds the bus idle goes out at once. A
+frame that finds it busy, and whose transmission would complete more than *slack* after it was offered, is
+held back and delivered at ``complete - slack``, from the hub's event loop. On a lightly loaded bus
+nothing waits; under sustained overload the delivered rate is the bus capacity. The slack (default
+1 ms, about nine 8-byte frames) matches the resolution of asyncio timers (the epoll selector rounds up to
+whole milliseconds): without it a reply sent within one frame time of the request would wait for the next
+timer tick, a millisecond, on an otherwise idle bus. ``slack=0`` gives the strict model: every frame that
+finds the bus busy is delivered at its transmit-complete time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Protocol
+
+import can
+
+from wamrt.logs import RateLimitedLog
+
+from .accounting import DEFAULT_BITRATE, BitBudget, BusLoad, LoadSnapshot, frame_bits, transmit_complete
+
+log = logging.getLogger(__name__)
+
+Callback = Callable[[can.Message], None]
+
+
+class Participant(Protocol):
+    """Anything a hub delivers frames to. ``deliver`` may be called from any thread that sends."""
+
+    def deliver(self, msg: can.Message) -> None: ...
+
+
+class Attachment:
+    """An in-process participant: *callback* sees every frame on the hub except those sent through it.
+
+    The callback runs in the thread that delivers: the sender's on an idle bus, the hub's event loop for
+    frames from socketcand clients and for held-back frames. It must be quick and must not block. Frames
+    are shared between receivers: do not modify them.
+    """
+
+    def __init__(self, hub: CanHub, callback: Callback) -> None:
+        self.hub = hub
+        self._callback = callback
+
+    def deliver(self, msg: can.Message) -> None:
+        self._callback(msg)
+
+    def send(self, msg: can.Message) -> bool:
+        """Put *msg* on the bus as this participant (it will not come back here)."""
+        return self.hub.send(msg, origin=self)
+
+    def detach(self) -> None:
+        self.hub.leave(self)
+
+    def __enter__(self) -> Attachment:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.detach()
+
+
+class CanHub:
+    """A named CAN bus: fans frames out to its participants and keeps bus-load counters.
+
+    Thread-safe: ``send`` may be called from any thread. Held-back frames (``limit=True``) need an event
+    loop; the hub uses the one a server binds it to, or else the loop running when the first frame has
+    to wait.
+    """
+
+    def __init__(
+        self,
+        name: str = "can0",
+        *,
+        bitrate: int = DEFAULT_BITRATE,
+        limit: bool = False,
+        slack: float = 1e-3,
+        worst_case_stuffing: bool = False,
+        max_backlog: int = 1000,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.name = name
+        self.bitrate = bitrate
+        self.limit = limit
+        self.slack = slack
+        self.worst_case_stuffing = worst_case_stuffing
+        self.max_backlog = max_backlog
+        self._clock = clock
+        self._log = RateLimitedLog(log)
+        self._participants: tuple[Participant, ...] = ()
+        self._lock = threading.Lock()
+        self._load = BusLoad(bitrate, clock=clock)
+        self._budget = BitBudget(bitrate)
+        self._backlog: deque[tuple[float, float, can.Message, object]] = deque()  # due, arrival, ...
+        self._timer: asyncio.TimerHandle | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._loop_thread: int | None = None
+
+    # --- participants -------------------------------------------------------------------------------
+
+    def attach(self, callback: Callback) -> Attachment:
+        """Add an in-process participant; ``detach()`` (or ``with``) on the returned handle removes it."""
+        att = Attachment(self, callback)
+        self.join(att)
+        return att
+
+    def join(self, participant: Participant) -> None:
+        """Add a participant (transports use this; in-process code uses :meth:`attach`)."""
+        with self._lock:
+            if participant not in self._participants:
+                self._participants = (*self._participants, participant)
+
+    def leave(self, participant: Participant) -> None:
+        with self._lock:
+            self._participants = tuple(p for p in self._participants if p is not participant)
+
+    @property
+    def participants(self) -> tuple[Participant, ...]:
+        return self._participants
+
+    # --- event loop -----------------------------------------------------------------------------------
+
+    def bind(self, loop: asyncio.AbstractEventLoop | None = None) -> None:
+        """Run held-back deliveries on *loop* (default: the running one). Call it from the loop's thread."""
+        loop = loop or asyncio.get_running_loop()
+        with self._lock:
+            self._loop = loop
+            self._loop_thread = threading.get_ident()
+
+    def unbind(self) -> None:
+        """Forget the loop; held-back frames are dropped (the loop is going away)."""
+        with self._lock:
+            if self._timer is not None:
+                self._timer.cancel()
+                self._timer = None
+            for _ in self._backlog:
+                self._load.record_drop()
+            self._backlog.clear()
+            self._loop = None
+            self._loop_thread = None
+
+    # --- sending --------------------------------------------------------------------------------------
+
+    def send(self, msg: can.Message, origin: object | None = None) -> bool:
+        """Put a copy of *msg* on the bus for every participant except *origin*.
+
+        Receivers get their own stamped copy (timestamp = ``time.time()`` at delivery, channel = the hub's
+        name). Returns False if the frame was dropped because the backlog of held-back frames is full.
+        """
+        copy = can.Message(
+            arbitration_id=msg.arbitration_id,
+            is_extended_id=msg.is_extended_id,
+            is_remote_frame=msg.is_remote_frame,
+            is_error_frame=msg.is_error_frame,
+            dlc=msg.dlc,
+            data=msg.data,
+            is_fd=msg.is_fd,
+            bitrate_switch=msg.bitrate_switch,
+            error_state_indicator=msg.error_state_indicator,
+        )
+        return self.transmit(copy, origin)
+
+    def transmit(self, msg: can.Message, origin: object | None = None) -> bool:
+        """Like :meth:`send`, but the hub takes *msg* itself and stamps it (for transports that build a
+        fresh message per frame)."""
+        bits = frame_bits(msg, worst_case=self.worst_case_stuffing)
+        if self.limit and (self._loop is not None or self._bind_running_loop()):
+            with self._lock:
+                now = self._clock()
+                complete = transmit_complete(self._budget.free_at, now, bits, bitrate=self.bitrate)
+                due = complete - self.slack
+                hold = bool(self._backlog) or (self._budget.busy(now) and due > now)
+                if hold and len(self._backlog) >= self.max_backlog:
+                    self._load.record_drop()
+                    self._log.warning(
+                        f"backlog:{self.name}", f"CAN hub {self.name}: backlog full, frame dropped"
+                    )
+                    return False
+                self._budget.free_at = complete
+                if hold:
+                    self._backlog.append((max(due, now), now, msg, origin))
+                    first = len(self._backlog) == 1
+            if hold:
+                if first:
+                    self._in_loop(self._arm)
+                return True
+        self._deliver(msg, origin, bits)
+        return True
+
+    def _bind_running_loop(self) -> bool:
+        """Bind to the running loop if there is one; without a loop the limiter cannot hold frames back."""
+        try:
+            self.bind()
+        except RuntimeError:
+            self._log.warning(
+                f"noloop:{self.name}", f"CAN hub {self.name}: no event loop, bit-budget limiter inactive"
+            )
+            return False
+        return True
+
+    def _deliver(self, msg: can.Message, origin: object | None, bits: int) -> None:
+        msg.timestamp = time.time()
+        msg.channel = self.name
+        with self._lock:
+            self._load.record(bits)
+        for p in self._participants:
+            if p is origin:
+                continue
+            try:
+                p.deliver(msg)
+            except Exception:
+                self._log.warning(f"deliver:{self.name}", f"CAN hub {self.name}: participant {p!r} failed")
+                log.debug("participant failure", exc_info=True)
+
+    # --- held-back frames -----------------------------------------------------------------------------
+
+    def _in_loop(self, fn: Callable[[], None]) -> None:
+        """Run *fn* on the hub's loop: now if this is the loop's thread, else via call_soon_threadsafe."""
+        loop = self._loop
+        if loop is None:
+            return  # unbound meanwhile: unbind() dropped the backlog
+        if threading.get_ident() == self._loop_thread:
+            fn()
+            return
+        try:
+            loop.call_soon_threadsafe(fn)
+        except RuntimeError:  # the loop closed under us
+            self.unbind()
+
+    def _arm(self) -> None:
+        """Schedule the flush of the oldest held-back frame (loop thread)."""
+        with self._lock:
+            if self._timer is not None or not self._backlog or self._loop is None:
+                return
+            delay = max(0.0, self._backlog[0][0] - self._clock())
+            self._timer = self._loop.call_later(delay, self._flush)
+
+    def _flush(self) -> None:
+        """Deliver every held-back frame whose time has come, then re-arm (loop thread)."""
+        with self._lock:
+            self._timer = None
+            now = self._clock()
+            ready = []
+            while self._backlog and self._backlog[0][0] <= now:
+                due, arrival, msg, origin = self._backlog.popleft()
+                self._load.record_delay(due - arrival)
+                ready.append((msg, origin))
+        for msg, origin in ready:
+            self._deliver(msg, origin, frame_bits(msg, worst_case=self.worst_case_stuffing))
+        self._arm()
+
+    # --- counters -------------------------------------------------------------------------------------
+
+    def load(self) -> LoadSnapshot:
+        """Frames, bits, utilisation over the last second, delayed and dropped frames."""
+        with self._lock:
+            return self._load.snapshot()
+
+    @property
+    def backlog(self) -> list[float]:
+        """Delivery times of the frames currently held back, oldest first (``complete - slack``)."""
+        with self._lock:
+            return [entry[0] for entry in self._backlog]
+
+    def __repr__(self) -> str:
+        return f"CanHub({self.name!r}, participants={len(self._participants)})"

@@ -1,0 +1,82 @@
+"""Open a python-can bus from a :class:`~wamrt.config.CanConfig`, with errors that say which bus failed."""
+
+from __future__ import annotations
+
+import os
+import socket
+from typing import Any
+
+import can
+
+from wamrt.config import CanConfig
+from wamrt.errors import WamrtError
+
+SOCKETCAND_PORT = 29536
+CONNECT_TIMEOUT = 2.0
+
+
+def _describe(cfg: CanConfig) -> str:
+    return f"CAN bus {cfg.interface}:{cfg.channel}"
+
+
+def _probe(host: str, port: int, timeout: float, what: str) -> None:
+    """Fail fast when nobody listens (python-can's socketcand client would retry for 10 s)."""
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            pass
+    except OSError as exc:
+        raise WamrtError(f"cannot open {what}: no socketcand server at {host}:{port} ({exc})") from exc
+
+
+def bus_kwargs(cfg: CanConfig) -> dict[str, Any]:
+    """The keyword arguments :func:`open_bus` passes to ``can.Bus`` (besides interface and channel).
+
+    ``cfg.options`` go through unchanged; ``bitrate`` defaults to ``cfg.bitrate``. For socketcand, host
+    defaults to 127.0.0.1, port to 29536 and ``tcp_tune`` (TCP_NODELAY + QUICKACK) to True.
+    ``connect_timeout`` is wamrt's own option (seconds, default 2) and is not passed on.
+    """
+    kwargs = dict(cfg.options)
+    kwargs.pop("connect_timeout", None)
+    kwargs.setdefault("bitrate", cfg.bitrate)
+    if cfg.interface == "socketcand":
+        kwargs.setdefault("host", "127.0.0.1")
+        kwargs["port"] = int(kwargs.get("port", SOCKETCAND_PORT))
+        kwargs.setdefault("tcp_tune", True)
+    return kwargs
+
+
+def open_bus(cfg: CanConfig) -> can.BusABC:
+    """``can.Bus(interface=cfg.interface, channel=cfg.channel, ...)``, any python-can interface.
+
+    Raises :class:`WamrtError` naming the interface and channel when the bus cannot be opened: an unknown
+    interface, no SocketCAN device, no socketcand server listening, a bus the server does not serve, a
+    missing driver library.
+    """
+    what = _describe(cfg)
+    kwargs = bus_kwargs(cfg)
+    if cfg.interface == "socketcand":
+        timeout = float(cfg.options.get("connect_timeout", CONNECT_TIMEOUT))
+        _probe(kwargs["host"], kwargs["port"], timeout, what)
+    try:
+        return can.Bus(interface=cfg.interface, channel=cfg.channel, **kwargs)
+    except Exception as exc:
+        raise WamrtError(f"cannot open {what}: {type(exc).__name__}: {exc}") from exc
+
+
+def vcan_status(channel: str = "vcan0") -> str | None:
+    """None if a SocketCAN raw socket can be bound to *channel* here, else the reason why not."""
+    if not hasattr(socket, "AF_CAN"):
+        return "this platform has no SocketCAN (socket.AF_CAN missing)"
+    if not os.path.exists(f"/sys/class/net/{channel}"):
+        return f"no network interface {channel} (needs: modprobe vcan; ip link add {channel} type vcan)"
+    try:
+        with socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW) as s:
+            s.bind((channel,))
+    except OSError as exc:
+        return f"cannot bind a CAN_RAW socket to {channel}: {exc} (is it up? ip link set {channel} up)"
+    return None
+
+
+def vcan_available(channel: str = "vcan0") -> bool:
+    """Whether SocketCAN *channel* (a vcan device) is usable here; :func:`vcan_status` says why not."""
+    return vcan_status(channel) is None
