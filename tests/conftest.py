@@ -102,12 +102,18 @@ def env_for_child(**extra: str) -> dict[str, str]:
 def start_daemon(tmp_path: Path, notify_socket: NotifySocket) -> Iterator:
     started: list[Daemon] = []
 
-    def start(nodes: str = "", extra: str = "", rig: str = "test", **env: str) -> Daemon:
+    def start(
+        nodes: str = "", extra: str = "", rig: str = "test", command: tuple[str, ...] = ("run",), **env: str
+    ) -> Daemon:
+        """``wamrt run`` (or another *command*, e.g. ``("emulate", ...)``) with a config on a free port."""
         port = free_port()
         cfg = tmp_path / f"wamrt-{port}.toml"
         cfg.write_text(config_text(port, rig=rig, nodes=nodes, extra=extra))
+        argv = [*command, "--config", str(cfg)]
+        if command[0] == "emulate":
+            argv += ["--listen", f"tcp/127.0.0.1:{port}"]
         proc = subprocess.Popen(
-            [sys.executable, "-m", "wamrt", "run", "--config", str(cfg)],
+            [sys.executable, "-m", "wamrt", *argv],
             env=env_for_child(NOTIFY_SOCKET=str(notify_socket.path), **env),
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,

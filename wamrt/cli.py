@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import msgspec
 
 from wamrt import __version__, keys
-from wamrt.config import Config, load_config
+from wamrt.config import ArmConfig, Config, load_config
 from wamrt.errors import ConfigError, WamrtError
 from wamrt.logs import setup_logging
 
@@ -148,6 +148,82 @@ def cmd_bench(args: argparse.Namespace) -> int:
     raise WamrtError(f"unknown benchmark {args.what!r}")
 
 
+def _arm_spec(spec: str) -> ArmConfig:
+    """``NAME[:MODEL]`` from the command line, validated like the config's ``[[arms]]``."""
+    from wamrt.validation import convert
+
+    name, _, model = spec.partition(":")
+    return convert({"name": name, "model": model or "wam7w"}, ArmConfig, f"--arm {spec}")
+
+
+def emulate_config(cfg: Config, args: argparse.Namespace) -> Config:
+    """The configuration of a ``wamrt emulate`` process: one emulator node per arm, its own zenoh listener."""
+    import msgspec.structs
+
+    from wamrt.backends.emulator.service import DEFAULT_PORT
+    from wamrt.config import NodeConfig
+    from wamrt.session import tool_endpoints
+
+    arms = [_arm_spec(a) for a in args.arm] if args.arm else cfg.arms or [ArmConfig(name="arm1")]
+    nodes = []
+    for i, arm in enumerate(arms):
+        if arm.can.interface != "socketcand":
+            raise WamrtError(
+                f"arm {arm.name!r}: the emulator serves socketcand on loopback; a {arm.can.interface!r} bus "
+                'cannot be reached from another process (use interface = "socketcand")'
+            )
+        port = int(arm.can.options.get("port", (args.port or DEFAULT_PORT) + i))
+        options = {"arm": arm.name, "model": arm.model, "port": port, "channel": arm.can.channel,
+                   "start_in_estop": args.estop}  # fmt: skip
+        if args.log:
+            options["log"] = args.log if len(arms) == 1 else f"{arm.name}-{args.log}"
+        nodes.append(NodeConfig(name=f"emulator-{arm.name}", kind="emulator", options=options))
+    listen = args.listen or ["tcp/127.0.0.1:7448"]
+    connect = [e for e in (args.connect or tool_endpoints(cfg.zenoh)) if e not in listen]  # not itself
+    zenoh_cfg = msgspec.structs.replace(cfg.zenoh, mode="peer", listen=listen, connect=connect)
+    return msgspec.structs.replace(cfg, zenoh=zenoh_cfg, arms=arms, nodes=nodes)
+
+
+def cmd_emulate(args: argparse.Namespace) -> int:
+    from wamrt.runtime import Runtime
+    from wamrt.session import init_zenoh_logging
+
+    cfg = emulate_config(_config(args.config), args)
+    setup_logging(cfg.runtime.log_level, verbose=args.verbose)
+    init_zenoh_logging()
+
+    async def main() -> int:
+        return await Runtime(cfg).run()
+
+    return asyncio.run(main())
+
+
+def cmd_pendant(args: argparse.Namespace) -> int:
+    from wamrt.bus import Bus
+    from wamrt.messages import PendantCommand, SafetyStatus
+
+    cfg, zcfg = _tool_bus_config(args)
+    arm = args.arm or (cfg.arms[0].name if cfg.arms else "arm1")
+
+    async def main() -> int:
+        async with await Bus.open(zcfg, "a zenoh session to the emulator") as bus:  # type: ignore[arg-type]
+            key = keys.arm(cfg.rig, arm, "pendant")
+            replies = await bus.get(
+                key, SafetyStatus, payload=PendantCommand(action=args.action), timeout=2.0
+            )
+        if not replies:
+            raise WamrtError(f"no emulated arm {arm!r} answered on {key} (is `wamrt emulate` running?)")
+        (r,) = replies[:1]
+        if r.msg is None:
+            raise WamrtError(f"{key}: {r.error}")
+        s = r.msg
+        faults = f", faults: {', '.join(s.faults)}" if s.faults else ""
+        print(f"arm {s.arm}: {s.mode} (display {s.display!r}{faults})")
+        return 0
+
+    return asyncio.run(main())
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from wamrt.demo import run_demo
 
@@ -203,6 +279,22 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--seconds", type=float, default=3.0, help="duration of the throughput run")
     bench.add_argument("--out", default="bench/results/bus.json", help="JSON output file")
     bench.set_defaults(func=cmd_bench)
+
+    emulate = sub.add_parser("emulate", help="run emulated arms (pucks + safety module) on socketcand")
+    emulate.add_argument("--config", metavar="FILE", help="config file: rig, zenoh, [[arms]]")
+    emulate.add_argument("--arm", action="append", metavar="NAME[:MODEL]", help="arm to emulate (repeatable)")
+    emulate.add_argument("--port", type=int, help="socketcand port of the first arm (default 29536)")
+    emulate.add_argument("--listen", action="append", metavar="ENDPOINT", help="zenoh listen endpoint")
+    emulate.add_argument("--connect", action="append", metavar="ENDPOINT", help="zenoh endpoint to join")
+    emulate.add_argument("--log", metavar="FILE", help="record the CAN traffic (.log, .asc, .blf)")
+    emulate.add_argument("--estop", action="store_true", help="start with the E-stop pressed")
+    emulate.set_defaults(func=cmd_emulate)
+
+    pendant = sub.add_parser("pendant", help="press a pendant button on an emulated arm")
+    pendant.add_argument("action", choices=["idle", "activate", "estop", "release"])
+    pendant.add_argument("--arm", help="arm name (default: the config's first arm, or arm1)")
+    tool(pendant)
+    pendant.set_defaults(func=cmd_pendant)
 
     demo = sub.add_parser("demo", help="the main job on embedded defaults, no hardware needed")
     demo.add_argument("--duration", type=float, default=3.0, help="seconds to run the rig")

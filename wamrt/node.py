@@ -32,6 +32,7 @@ if TYPE_CHECKING:
 
 BUILTIN_KINDS: dict[str, str] = {
     "system": "wamrt.nodes.system:SystemNode",
+    "emulator": "wamrt.backends.emulator.service:EmulatorNode",
 }
 
 

@@ -132,9 +132,9 @@ def wait_awake(host: ScriptedHost, nodes: range, timeout: float = 2.0) -> None:
             assert time.monotonic() < deadline, f"puck {n} did not wake"
 
 
-def start_up(host: ScriptedHost, model: str = "wam7w") -> list[int]:
-    """Steps 2-10 of §10; returns the defined home counts."""
-    found = host.enumerate()
+def start_up(host: ScriptedHost, model: str = "wam7w", window: float = 0.001) -> list[int]:
+    """Steps 2-10 of §10; returns the defined home counts. *window*: enumeration wait (libbarrett: 1 ms)."""
+    found = host.enumerate(window)
     n = 4 if model == "wam4" else 7
     assert sorted(found) == [*range(1, n + 1), SM]
     for node in range(1, n + 1):

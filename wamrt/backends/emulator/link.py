@@ -1,8 +1,9 @@
-"""Binding an :class:`EmulatedArm` to a python-can bus: a reader thread and a clock thread.
+"""Binding an :class:`EmulatedArm` to a bus: a python-can bus (reader thread) or an in-process
+:class:`~wamrt.backends.can.hub.CanHub` (direct calls), plus a clock thread.
 
-The reader hands every received frame to the arm at once (replies go out from the same thread, so a
-GET is answered in well under a millisecond); the clock advances the plant and runs the safety
-module's time-driven checks every millisecond, also when the bus is silent.
+Frames are handed to the arm as they arrive and replies go out from the same thread, so a GET is
+answered in well under a millisecond; the clock advances the plant and runs the safety module's
+time-driven checks every millisecond, also when the bus is silent.
 """
 
 from __future__ import annotations
@@ -13,31 +14,84 @@ import time
 
 import can
 
+from wamrt.backends.can.hub import CanHub
 from wamrt.backends.emulator.arm import EmulatedArm
 
 log = logging.getLogger("wamrt.emulator")
 
 
-class BusLink:
-    """Runs *arm* on *bus* until :meth:`close`. Use as a context manager."""
+def _message(can_id: int, data: bytes) -> can.Message:
+    return can.Message(arbitration_id=can_id, data=data, is_extended_id=False)
 
-    def __init__(self, arm: EmulatedArm, bus: can.BusABC, tick_period: float = 1e-3) -> None:
+
+def _wanted(msg: can.Message) -> bool:
+    # The WAM bus is 11-bit only (§1); a real puck never sees extended, remote or error frames.
+    return not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id)
+
+
+class _Link:
+    """The clock thread shared by every binding; subclasses deliver frames."""
+
+    def __init__(self, arm: EmulatedArm, tick_period: float = 1e-3) -> None:
         self.arm = arm
-        self.bus = bus
         self.tick_period = tick_period
         self.errors = 0
         self._stop = threading.Event()
-        arm.send = self._send
-        self._threads = [
-            threading.Thread(target=self._read, name="emulator-can-reader", daemon=True),
-            threading.Thread(target=self._clock, name="emulator-clock", daemon=True),
-        ]
+        self._threads = [threading.Thread(target=self._clock, name="emulator-clock", daemon=True)]
+
+    def _start(self) -> None:
         for t in self._threads:
             t.start()
 
+    def _clock(self) -> None:
+        deadline = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                self.arm.tick()
+            except Exception:  # the emulator must outlive a bug in one tick
+                self.errors += 1
+                log.exception("emulator tick failed")
+            deadline += self.tick_period
+            delay = deadline - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                deadline = time.monotonic()
+
+    def _deliver(self, msg: can.Message) -> None:
+        if _wanted(msg):
+            try:
+                self.arm.on_frame(msg.arbitration_id, bytes(msg.data))
+            except Exception:
+                self.errors += 1
+                log.exception("emulator failed on frame %03X %s", msg.arbitration_id, bytes(msg.data).hex())
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(timeout=1.0)
+
+    def __enter__(self) -> _Link:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class BusLink(_Link):
+    """Runs *arm* on a python-can bus (e.g. ``virtual`` in one process) until :meth:`close`."""
+
+    def __init__(self, arm: EmulatedArm, bus: can.BusABC, tick_period: float = 1e-3) -> None:
+        super().__init__(arm, tick_period)
+        self.bus = bus
+        arm.send = self._send
+        self._threads.append(threading.Thread(target=self._read, name="emulator-can-reader", daemon=True))
+        self._start()
+
     def _send(self, can_id: int, data: bytes) -> None:
         try:
-            self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+            self.bus.send(_message(can_id, data))
         except can.CanError as err:
             self.errors += 1
             log.warning("emulator could not send %03X: %s", can_id, err)
@@ -50,30 +104,24 @@ class BusLink:
                 self.errors += 1
                 log.warning("emulator CAN receive failed: %s", err)
                 continue
-            if msg is None or msg.is_error_frame or msg.is_remote_frame:
-                continue
-            if msg.is_extended_id:  # the WAM bus is 11-bit only (§1); a real puck never sees these
-                continue
-            self.arm.on_frame(msg.arbitration_id, bytes(msg.data))
+            if msg is not None:
+                self._deliver(msg)
 
-    def _clock(self) -> None:
-        deadline = time.monotonic()
-        while not self._stop.is_set():
-            self.arm.tick()
-            deadline += self.tick_period
-            delay = deadline - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            else:
-                deadline = time.monotonic()
+
+class HubLink(_Link):
+    """Runs *arm* as a participant of *hub*: frames arrive by direct call in the sender's thread."""
+
+    def __init__(self, arm: EmulatedArm, hub: CanHub, tick_period: float = 1e-3) -> None:
+        super().__init__(arm, tick_period)
+        self.hub = hub
+        self._attachment = hub.attach(self._deliver)
+        arm.send = self._send
+        self._start()
+
+    def _send(self, can_id: int, data: bytes) -> None:
+        if not self._attachment.send(_message(can_id, data)):  # the limiter's backlog is full
+            self.errors += 1
 
     def close(self) -> None:
-        self._stop.set()
-        for t in self._threads:
-            t.join(timeout=1.0)
-
-    def __enter__(self) -> BusLink:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+        self._attachment.detach()
+        super().close()
