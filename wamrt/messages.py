@@ -144,6 +144,21 @@ class SafetyStatus(Message):
     stamp: float = 0.0
 
 
+class CanBusLoad(Message):
+    """Load of an emulated arm's CAN bus against its bit rate, on ``wamrt/{rig}/arm/{arm}/bus`` (1 Hz)."""
+
+    arm: str
+    bitrate: int
+    frames: int = 0
+    frames_per_s: float = 0.0
+    bits_per_s: float = 0.0
+    utilisation: float = 0.0
+    delayed: int = 0  # frames held back because the bus was busy
+    dropped: int = 0
+    max_delay_s: float = 0.0
+    stamp: float = 0.0
+
+
 class PendantCommand(Message):
     """An operator's pendant action, sent to the emulator's ``wamrt/{rig}/arm/{arm}/pendant`` queryable."""
 

@@ -1,9 +1,12 @@
-"""The ``emulator`` node: one emulated arm served on a socketcand-protocol server on loopback.
+"""The ``emulator`` node: one emulated arm on a CAN bus.
 
-The driver (or python-can's ``can.logger`` / ``can.player`` / ``can.viewer``, or anything else that
-speaks python-can's ``socketcand`` interface) connects from other processes. The node publishes the
-safety module's state on ``wamrt/{rig}/arm/{arm}/safety`` on every change and every second, and answers
-pendant actions on ``wamrt/{rig}/arm/{arm}/pendant`` (``wamrt pendant idle|activate|estop|release``).
+By default the arm is served on a socketcand-protocol server on loopback, so the driver (or python-can's
+``can.logger`` / ``can.player`` / ``can.viewer``, or anything else speaking python-can's ``socketcand``
+interface) connects from other processes. With ``interface`` set to another python-can interface
+(``socketcan`` on ``vcan0`` where the machine has it, ``virtual`` inside one process, ...) the arm joins
+that bus instead. The node publishes the safety module's state on ``wamrt/{rig}/arm/{arm}/safety`` on
+every change and every second, the bus load on ``.../bus`` every second, and answers pendant actions on
+``wamrt/{rig}/arm/{arm}/pendant`` (``wamrt pendant idle|activate|estop|release``).
 """
 
 from __future__ import annotations
@@ -19,10 +22,13 @@ from wamrt import keys
 from wamrt.backends.can.hub import CanHub
 from wamrt.backends.can.recording import HubRecorder
 from wamrt.backends.can.socketcand import SocketcandServer
+from wamrt.backends.can.transport import open_bus
 from wamrt.backends.emulator.arm import EmulatedArm
-from wamrt.backends.emulator.link import HubLink
+from wamrt.backends.emulator.link import BusLink, HubLink
 from wamrt.bus import Request
-from wamrt.messages import PendantCommand, SafetyStatus
+from wamrt.config import CanConfig
+from wamrt.errors import WamrtError
+from wamrt.messages import CanBusLoad, PendantCommand, SafetyStatus
 from wamrt.node import Node
 
 DEFAULT_PORT = 29536
@@ -31,6 +37,8 @@ DEFAULT_PORT = 29536
 class EmulatorOptions(msgspec.Struct, forbid_unknown_fields=True):
     arm: str = "arm1"
     model: Literal["wam7w", "wam7g", "wam4"] = "wam7w"
+    interface: str = "socketcand"  # serve socketcand; any other python-can interface: join that bus
+    can_options: dict[str, object] = {}  # extra can.Bus() arguments for a python-can interface
     host: Literal["127.0.0.1", "localhost"] = "127.0.0.1"  # loopback only
     port: Annotated[int, Meta(ge=0, le=65535)] = DEFAULT_PORT
     channel: str = "can0"
@@ -79,23 +87,47 @@ class EmulatorNode(Node):
             wake_delay=o.wake_delay_s,
             start_in_estop=o.start_in_estop,
         )
-        self.server = SocketcandServer(o.host, o.port, {o.channel: self.hub})
+        if o.log and o.interface != "socketcand":
+            raise WamrtError(f"log: recording is done on the socketcand hub; on {o.interface} use can.logger")
+        self.server: SocketcandServer | None = None
+        self.can_bus = None
+        if o.interface == "socketcand":
+            self.server = SocketcandServer(o.host, o.port, {o.channel: self.hub})
+        else:
+            self.can_bus = open_bus(
+                CanConfig(interface=o.interface, channel=o.channel, options=o.can_options)
+            )
         self.recorder = HubRecorder(self.hub, o.log) if o.log else None
 
     async def start(self) -> None:
         o: EmulatorOptions = self.ctx.options  # type: ignore[assignment]
-        await self.server.start()
-        self.link = HubLink(self.arm, self.hub)
+        if self.server is not None:
+            await self.server.start()
+            self.link: HubLink | BusLink = HubLink(self.arm, self.hub)
+            where = f"socketcand {o.host}:{self.server.port}"
+        else:
+            self.link = BusLink(self.arm, self.can_bus)  # type: ignore[arg-type]
+            where = f"python-can {o.interface}"
+        self.load_pub = self.ctx.bus.publisher(keys.arm(self.ctx.rig, o.arm, "bus"), CanBusLoad)
         self.status_pub = self.ctx.bus.publisher(keys.arm(self.ctx.rig, o.arm, "safety"), SafetyStatus)
         self.pendant_q = self.ctx.bus.queryable(keys.arm(self.ctx.rig, o.arm, "pendant"), PendantCommand)
-        self.log.info(
-            "emulated %s %r on socketcand %s:%d bus %s", o.model, o.arm, o.host, self.server.port, o.channel
-        )
+        self.log.info("emulated %s %r on %s bus %s", o.model, o.arm, where, o.channel)
         self._seq = 0
 
     def status(self) -> SafetyStatus:
         self._seq += 1
         return safety_status(self.ctx.options.arm, self.arm, self._seq)  # type: ignore[attr-defined]
+
+    def bus_load(self) -> CanBusLoad:
+        """The hub's counters (socketcand) or the frames the arm saw and sent (python-can bus)."""
+        o: EmulatorOptions = self.ctx.options  # type: ignore[assignment]
+        s = self.hub.load()
+        return CanBusLoad(
+            arm=o.arm, bitrate=self.hub.bitrate, frames=s.frames or self.arm.frames_in + self.arm.frames_out,
+            frames_per_s=round(s.frames_per_s, 1), bits_per_s=round(s.bits_per_s, 1),
+            utilisation=round(s.utilisation, 4), delayed=s.delayed, dropped=s.dropped,
+            max_delay_s=s.max_delay, stamp=time.time(),
+        )  # fmt: skip
 
     async def _pendant(self, req: Request[PendantCommand]) -> SafetyStatus:
         assert req.msg is not None
@@ -116,6 +148,8 @@ class EmulatorNode(Node):
                 key = (sm.mode, tuple(sm.faults.latched()), self.arm.pendant_state(), sm.last_error)
                 now = time.monotonic()
                 if key != last_key or now - last_sent >= o.status_interval_s:
+                    if now - last_sent >= o.status_interval_s:
+                        self.load_pub.put(self.bus_load())
                     self.status_pub.put(self.status())
                     last_key, last_sent = key, now
                 if self.link.errors != reported_errors:
@@ -129,6 +163,12 @@ class EmulatorNode(Node):
         server = getattr(self, "server", None)
         if server is not None:
             await server.close()
-        for item in (getattr(self, "status_pub", None), getattr(self, "pendant_q", None)):
+        if getattr(self, "can_bus", None) is not None:
+            self.can_bus.shutdown()  # type: ignore[union-attr]
+        for item in (
+            getattr(self, "status_pub", None),
+            getattr(self, "load_pub", None),
+            getattr(self, "pendant_q", None),
+        ):
             if item is not None:
                 item.close()

@@ -1,0 +1,115 @@
+"""The ``emulator`` node inside a runtime: on a python-can bus, on vcan0 where the machine has it,
+its zenoh status and pendant, and clear errors for set-ups that cannot work."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import itertools
+
+import can
+import pytest
+from conftest import free_port
+from helpers.scripted_host import MODE, SM, ScriptedHost, start_up
+
+from wamrt import keys
+from wamrt.backends.can.transport import vcan_status
+from wamrt.bus import Bus
+from wamrt.cli import emulate_config
+from wamrt.config import ArmConfig, CanConfig, Config, NodeConfig, ZenohConfig
+from wamrt.errors import WamrtError
+from wamrt.messages import CanBusLoad, PendantCommand, SafetyStatus
+from wamrt.runtime import Runtime
+from wamrt.session import tool_config
+
+_channels = itertools.count()
+
+
+def emulator_config(**options: object) -> Config:
+    return Config(
+        rig="emu",
+        zenoh=ZenohConfig(listen=[f"tcp/127.0.0.1:{free_port()}"]),
+        nodes=[NodeConfig(name="emulator-arm1", kind="emulator", options=dict(options))],
+    )
+
+
+async def _run(cfg: Config, body) -> None:
+    rt = Runtime(cfg)
+    task = asyncio.create_task(rt.run())
+    try:
+        async with asyncio.timeout(10):
+            await rt.ready.wait()
+        assert rt.supervisors[0].phase == "running", rt.supervisors[0].last_error
+        async with await Bus.open(tool_config(cfg.zenoh)) as bus:
+            await body(bus)
+    finally:
+        rt.request_stop("test")
+        assert await task == 0
+
+
+async def test_emulator_on_a_python_can_bus_with_zenoh_status_and_pendant() -> None:
+    channel = f"emu-node-{next(_channels)}"
+    cfg = emulator_config(interface="virtual", channel=channel)
+    host_bus = can.Bus(interface="virtual", channel=channel)
+
+    async def body(bus: Bus) -> None:
+        status = bus.subscribe(keys.arm("emu", "arm1", "safety"), SafetyStatus)
+        load = bus.subscribe(keys.arm("emu", "arm1", "bus"), CanBusLoad)
+        host = ScriptedHost(host_bus)
+        await asyncio.to_thread(start_up, host)
+        (reply,) = await bus.get(keys.arm("emu", "arm1", "pendant"), SafetyStatus,
+                                 payload=PendantCommand(action="estop"))  # fmt: skip
+        assert reply.msg.mode == "ESTOP" and reply.msg.estop_latched and reply.msg.display == "E"
+        assert await asyncio.to_thread(host.get, SM, MODE) == 0
+        seen = {(await status.recv(timeout=5)).msg.mode for _ in range(2)}
+        assert "ESTOP" in seen
+        assert (await load.recv(timeout=5)).msg.frames > 0
+
+    try:
+        await _run(cfg, body)
+    finally:
+        host_bus.shutdown()
+
+
+@pytest.mark.skipif(vcan_status() is not None, reason=f"SocketCAN vcan0 unavailable: {vcan_status()}")
+async def test_emulator_on_vcan0() -> None:
+    cfg = emulator_config(interface="socketcan", channel="vcan0")
+    host_bus = can.Bus(interface="socketcan", channel="vcan0")
+
+    async def body(bus: Bus) -> None:
+        await asyncio.to_thread(start_up, ScriptedHost(host_bus))
+
+    try:
+        await _run(cfg, body)
+    finally:
+        host_bus.shutdown()
+
+
+def _args(**kw: object) -> argparse.Namespace:
+    base = {"arm": None, "port": None, "listen": None, "connect": None, "log": None, "estop": False}
+    return argparse.Namespace(**(base | kw))
+
+
+def test_emulate_config_builds_one_node_per_arm() -> None:
+    cfg = Config(arms=[ArmConfig(name="left"), ArmConfig(name="right", model="wam4")])
+    out = emulate_config(cfg, _args(port=30000))
+    assert [(n.name, n.options["port"], n.options["model"]) for n in out.nodes] == [
+        ("emulator-left", 30000, "wam7w"), ("emulator-right", 30001, "wam4")]  # fmt: skip
+    assert out.zenoh.listen == ["tcp/127.0.0.1:7448"] and out.zenoh.connect == ["tcp/127.0.0.1:7447"]
+    out = emulate_config(Config(), _args(arm=["a:wam7g"]))
+    assert out.nodes[0].options["model"] == "wam7g" and out.nodes[0].options["arm"] == "a"
+
+
+def test_emulate_config_refuses_what_cannot_work() -> None:
+    cfg = Config(arms=[ArmConfig(name="left", can=CanConfig(interface="virtual"))])
+    with pytest.raises(WamrtError, match="cannot be reached from another process"):
+        emulate_config(cfg, _args())
+    with pytest.raises(WamrtError, match=r"\$\.model: invalid enum value 'wam9'"):
+        emulate_config(Config(), _args(arm=["x:wam9"]))
+
+
+async def test_bad_emulator_options_are_config_errors() -> None:
+    from wamrt.config import parse_config
+
+    with pytest.raises(WamrtError, match=r"\$\.nodes\[0\]\.options\.host: invalid enum value '10\.0\.0\.5'"):
+        parse_config({"nodes": [{"name": "e", "kind": "emulator", "options": {"host": "10.0.0.5"}}]})
