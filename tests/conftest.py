@@ -13,14 +13,10 @@ from pathlib import Path
 
 import pytest
 
+from wamrt.session import free_loopback_port as free_port
+
 TESTS = Path(__file__).parent
 sys.path.insert(0, str(TESTS))  # the test node kinds: helpers.nodes:Echo etc.
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class NotifySocket:

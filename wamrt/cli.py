@@ -141,11 +141,11 @@ def cmd_config_show(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from wamrt.bench import bus as bench_bus
+    import importlib
 
-    if args.what == "bus":
-        return bench_bus.main(count=args.count, seconds=args.seconds, out=args.out)
-    raise WamrtError(f"unknown benchmark {args.what!r}")
+    bench = importlib.import_module(f"wamrt.bench.{args.what}")
+    out = args.out or f"bench/results/{args.what}.json"
+    return int(bench.main(count=args.count, seconds=args.seconds, out=out))
 
 
 def _arm_spec(spec: str) -> ArmConfig:
@@ -274,10 +274,10 @@ def build_parser() -> argparse.ArgumentParser:
     show.set_defaults(func=cmd_config_show)
 
     bench = sub.add_parser("bench", help="run a benchmark, print its figures and write JSON")
-    bench.add_argument("what", choices=["bus"])
+    bench.add_argument("what", choices=["bus", "emulator"])
     bench.add_argument("--count", type=int, default=5000, help="round trips to time")
     bench.add_argument("--seconds", type=float, default=3.0, help="duration of the throughput run")
-    bench.add_argument("--out", default="bench/results/bus.json", help="JSON output file")
+    bench.add_argument("--out", help="JSON output file (default bench/results/WHAT.json)")
     bench.set_defaults(func=cmd_bench)
 
     emulate = sub.add_parser("emulate", help="run emulated arms (pucks + safety module) on socketcand")

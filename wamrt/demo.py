@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import collections
-import socket
 import time
 
 from wamrt import keys
@@ -18,13 +17,7 @@ from wamrt.aio import wait_first
 from wamrt.bus import Bus
 from wamrt.config import Config, NodeConfig, ZenohConfig
 from wamrt.runtime import Runtime
-from wamrt.session import tool_config
-
-
-def free_loopback_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from wamrt.session import free_loopback_port, tool_config
 
 
 def demo_config(port: int) -> Config:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import re
+import socket
 from typing import Any, Literal
 
 import zenoh
@@ -121,6 +122,13 @@ def open_session(cfg: zenoh.Config, what: str = "zenoh session") -> zenoh.Sessio
         connect = cfg.get_json("connect/endpoints")
         msg = zenoh_error_text(err)
         raise WamrtError(f"cannot open {what} (listen {listen}, connect {connect}): {msg}") from None
+
+
+def free_loopback_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago (for tests, benchmarks and the demo)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
 
 _log_initialised = False

@@ -24,16 +24,12 @@ import os
 import platform
 import queue
 import select
-import socket
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
-from importlib import metadata
-from pathlib import Path
 from typing import Any
 
 import msgspec
@@ -43,8 +39,9 @@ from wamrt.bus import Bus
 from wamrt.config import ZenohConfig
 from wamrt.errors import WamrtError
 from wamrt.messages import Ping, encoding_of
-from wamrt.session import open_session, tool_config
+from wamrt.session import free_loopback_port, open_session, tool_config
 
+from .common import percentiles, version_of, write_json
 from .echo import COUNT, FLOOD, PING, PONG
 
 MODES = ("raw", "wamrt", "callback")
@@ -62,28 +59,6 @@ _perf = time.perf_counter_ns
 
 
 # -- helpers ---------------------------------------------------------------------------------------
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def percentiles(samples_us: list[float]) -> dict[str, float]:
-    """p50/p90/p99 (linear interpolation) and max of round-trip samples, in µs."""
-    xs = sorted(samples_us)
-    if not xs:
-        raise WamrtError("no round trip completed")
-
-    def q(p: float) -> float:
-        pos = p * (len(xs) - 1)
-        lo = int(pos)
-        hi = min(lo + 1, len(xs) - 1)
-        return xs[lo] + (xs[hi] - xs[lo]) * (pos - lo)
-
-    return {"p50": q(0.50), "p90": q(0.90), "p99": q(0.99), "max": xs[-1]}
-
-
 def query_count(session: zenoh.Session, reset: bool = False) -> dict[str, Any]:
     """What the echo child received on the flood key (blocking; a few hundred µs)."""
     for reply in session.get(COUNT + ("?reset" if reset else ""), timeout=5.0):
@@ -154,7 +129,7 @@ class Child:
 
     def __init__(self, mode: str) -> None:
         self.mode = mode
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
         self.proc = subprocess.Popen(
             [
                 sys.executable,
@@ -483,10 +458,10 @@ def run(count: int, seconds: float, rounds: int) -> dict[str, Any]:
         "benchmark": "bus",
         "timestamp": datetime.now(UTC).isoformat(timespec="seconds"),
         "host": {
-            "python": platform.python_version(),
-            "zenoh": _version("eclipse-zenoh"),
-            "msgspec": _version("msgspec"),
-            "wamrt": _version("wamrt"),
+            "python": platform.pythonversion_of(),
+            "zenoh": version_of("eclipse-zenoh"),
+            "msgspec": version_of("msgspec"),
+            "wamrt": version_of("wamrt"),
             "cpus": os.cpu_count(),
             "platform": platform.platform(),
         },
@@ -519,13 +494,6 @@ def run(count: int, seconds: float, rounds: int) -> dict[str, Any]:
         },
         "duration_s": time.monotonic() - t_start,
     }
-
-
-def _version(dist: str) -> str | None:
-    try:
-        return metadata.version(dist)
-    except metadata.PackageNotFoundError:
-        return None
 
 
 def report(doc: dict[str, Any]) -> str:
@@ -575,23 +543,6 @@ def report(doc: dict[str, Any]) -> str:
         f"  ({doc['duration_s']:.1f} s in all)",
     ]
     return "\n".join(lines)
-
-
-def write_json(doc: dict[str, Any], out: str) -> Path:
-    """Write *doc* to *out* atomically (temp file in the same directory, then ``os.replace``)."""
-    path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(doc, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def main(
