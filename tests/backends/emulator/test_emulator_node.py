@@ -113,3 +113,31 @@ async def test_bad_emulator_options_are_config_errors() -> None:
 
     with pytest.raises(WamrtError, match=r"\$\.nodes\[0\]\.options\.host: invalid enum value '10\.0\.0\.5'"):
         parse_config({"nodes": [{"name": "e", "kind": "emulator", "options": {"host": "10.0.0.5"}}]})
+
+
+async def test_dual_arm_rig_two_buses_one_process() -> None:
+    channels = [f"emu-dual-{next(_channels)}" for _ in range(2)]
+    cfg = Config(
+        rig="emu",
+        zenoh=ZenohConfig(listen=[f"tcp/127.0.0.1:{free_port()}"]),
+        nodes=[
+            NodeConfig(name=f"emulator-{arm}", kind="emulator", options={"arm": arm, "interface": "virtual",
+                       "channel": ch}) for arm, ch in zip(("1", "2"), channels, strict=True)
+        ],
+    )  # fmt: skip
+    hosts = [can.Bus(interface="virtual", channel=ch) for ch in channels]
+
+    async def body(bus: Bus) -> None:
+        for h in hosts:
+            await asyncio.to_thread(start_up, ScriptedHost(h))
+        await bus.get(
+            keys.arm("emu", "2", "pendant"), SafetyStatus, payload=PendantCommand(action="activate")
+        )
+        modes = [await asyncio.to_thread(ScriptedHost(h).get, SM, MODE) for h in hosts]
+        assert modes == [1, 2]  # each arm has its own safety module
+
+    try:
+        await _run(cfg, body)
+    finally:
+        for h in hosts:
+            h.shutdown()

@@ -115,3 +115,26 @@ def test_bus_voltage_fault(rig) -> None:
         assert time.monotonic() < deadline + 1
         cycle(host, [0, 0, 0, 0])
     assert pen(host).voltage is Level.FAULT
+
+
+def test_torque_is_applied_only_in_mode_2_and_clamped_to_mt(rig) -> None:
+    arm, host = rig()
+    start_up(host)
+    cycle(host, [100, 0, 0, 0], [0, 0, 1000])
+    assert host.get(7, 42) == 1000  # a reply after the frames: the bus is in order, they were processed
+    assert arm._tau[0] == 0.0 and arm._tau[6] == 0.0  # IDLE: pucks in MODE 0 ignore torques
+    arm.pendant("activate")
+    cycle(host, [100, 0, 0, 0], [0, 0, 5000])  # puck 7: slot 3 of group 2; MT 1600 (PIDX 3)
+    assert host.get(7, 42) == 5000  # T holds what was commanded ...
+    assert arm._tau[0] == 100 / 2700
+    assert arm._tau[6] == 1600 / 17474  # ... the motor gets it clamped to MT, in N·m
+
+
+def test_ifault_ignores_the_next_velocity_faults(rig) -> None:
+    arm, host = active(rig)
+    host.set(SM, SM_VL2, 820)
+    host.set(SM, 55, 1000)  # IFAULT: ignore the next 1000 velocity faults
+    for _ in range(200):
+        cycle(host, [-3000, 0, 0, 0])
+    assert arm.safety.speed > 0.2 and host.get(SM, MODE) == 2
+    assert host.get(SM, 55) < 1000  # they were counted down
