@@ -83,7 +83,30 @@ class _Decoder:
         return cast(Message, dec.decode(payload))
 
 
-class Subscription(Generic[M]):
+class _Sink(Generic[M]):
+    """What subscriptions and handlers share: the key, the decoder, the counters."""
+
+    def __init__(self, bus: Bus, key: str, spec: MessageSpec) -> None:
+        self.key = key
+        self.received = 0
+        self.undecodable = 0
+        self._bus = bus
+        self._decoder = _Decoder(spec)
+        self._concrete = "*" not in key
+
+    def _take(self, sample: zenoh.Sample) -> Received[M] | None:
+        """The decoded sample, or None (deletes, undecodable payloads: counted and reported)."""
+        if sample.kind != zenoh.SampleKind.PUT:
+            return None
+        item = self._decoder.received(self._bus, sample, self.key if self._concrete else str(sample.key_expr))
+        if item is None:
+            self.undecodable += 1
+            return None
+        self.received += 1
+        return item
+
+
+class Subscription(_Sink[M]):
     """An async stream of decoded messages from one key expression, with counters.
 
     ``async for r in sub`` yields :class:`Received` items; ``await sub.recv()`` one; ``sub.latest()`` the
@@ -93,14 +116,9 @@ class Subscription(Generic[M]):
     def __init__(self, bus: Bus, key: str, spec: MessageSpec, maxsize: int, overflow: Overflow) -> None:
         if maxsize < 1:
             raise ValueError("maxsize must be at least 1")
-        self.key = key
-        self.received = 0
+        super().__init__(bus, key, spec)
         self.dropped = 0
-        self.undecodable = 0
-        self._bus = bus
         self._loop = bus.loop
-        self._decoder = _Decoder(spec)
-        self._concrete = "*" not in key
         self._maxsize = maxsize
         self._drop_oldest = overflow == "drop-oldest"
         self._buf: collections.deque[Received[M]] = collections.deque()
@@ -111,13 +129,9 @@ class Subscription(Generic[M]):
 
     # -- zenoh thread -------------------------------------------------------------------------------
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        if sample.kind != zenoh.SampleKind.PUT or self._closed:
-            return
-        item = self._decoder.received(self._bus, sample, self.key if self._concrete else str(sample.key_expr))
+        item = None if self._closed else self._take(sample)
         if item is None:
-            self.undecodable += 1
             return
-        self.received += 1
         buf = self._buf
         if len(buf) >= self._maxsize:
             self.dropped += 1
@@ -195,7 +209,7 @@ class Subscription(Generic[M]):
         self._bus._forget(self)
 
 
-class Handler(Generic[M]):
+class Handler(_Sink[M]):
     """A typed callback subscription: *fn* runs on zenoh's subscriber thread, with no asyncio hop.
 
     For latency-critical paths (relays, watchdogs, a control loop's inputs): *fn* must be short and
@@ -203,24 +217,15 @@ class Handler(Generic[M]):
     """
 
     def __init__(self, bus: Bus, key: str, spec: MessageSpec, fn: Callable[[Received[M]], None]) -> None:
-        self.key = key
-        self.received = 0
-        self.undecodable = 0
+        super().__init__(bus, key, spec)
         self.failed = 0
-        self._bus = bus
         self._fn = fn
-        self._decoder = _Decoder(spec)
-        self._concrete = "*" not in key
         self._zsub = bus.session.declare_subscriber(key, self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:  # zenoh thread
-        if sample.kind != zenoh.SampleKind.PUT:
-            return
-        item = self._decoder.received(self._bus, sample, self.key if self._concrete else str(sample.key_expr))
+        item = self._take(sample)
         if item is None:
-            self.undecodable += 1
             return
-        self.received += 1
         try:
             self._fn(item)
         except Exception as err:  # a handler bug must not kill zenoh's thread

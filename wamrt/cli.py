@@ -37,18 +37,22 @@ def _tool_bus_config(args: argparse.Namespace) -> tuple[Config, object]:
 # -- commands --------------------------------------------------------------------------------------
 
 
-def cmd_run(args: argparse.Namespace) -> int:
+def _host(cfg: Config, verbose: bool) -> int:
+    """Run a runtime hosting *cfg*'s nodes until SIGTERM/SIGINT; its exit code."""
     from wamrt.runtime import Runtime
     from wamrt.session import init_zenoh_logging
 
-    cfg = _config(args.config)
-    setup_logging(cfg.runtime.log_level, verbose=args.verbose)
+    setup_logging(cfg.runtime.log_level, verbose=verbose)
     init_zenoh_logging()
 
     async def main() -> int:
         return await Runtime(cfg).run()
 
     return asyncio.run(main())
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    return _host(_config(args.config), args.verbose)
 
 
 def cmd_echo(args: argparse.Namespace) -> int:
@@ -185,17 +189,7 @@ def emulate_config(cfg: Config, args: argparse.Namespace) -> Config:
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
-    from wamrt.runtime import Runtime
-    from wamrt.session import init_zenoh_logging
-
-    cfg = emulate_config(_config(args.config), args)
-    setup_logging(cfg.runtime.log_level, verbose=args.verbose)
-    init_zenoh_logging()
-
-    async def main() -> int:
-        return await Runtime(cfg).run()
-
-    return asyncio.run(main())
+    return _host(emulate_config(_config(args.config), args), args.verbose)
 
 
 def cmd_pendant(args: argparse.Namespace) -> int:

@@ -1,5 +1,7 @@
-"""Backends the WAM driver's CAN bus attaches to: python-can transports and the emulated arm.
+"""Backends the WAM driver's CAN bus attaches to.
 
-Nothing here yet: the emulated pucks, safety module and socketcand server arrive with issue 3, the
-MuJoCo plant with issue 4.
+- :mod:`wamrt.backends.can`: python-can buses from config, an in-process CAN hub with bus-load
+  accounting, a socketcand-protocol server, traffic recording.
+- :mod:`wamrt.backends.emulator`: the emulated arm (motor pucks, safety module, plant) and the
+  ``emulator`` node that ``wamrt emulate`` runs. The MuJoCo plant joins with issue 4.
 """

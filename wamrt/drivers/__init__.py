@@ -1,5 +1,2 @@
-"""Drivers: skeleton sources (synthetic, OpenNI recordings, JSONL) and the WAM driver (puck protocol).
-
-Nothing here yet: the puck protocol codec arrives with issue 3, the WAM driver with issue 5 and the
-skeleton sources with issue 6.
-"""
+"""Drivers: the puck protocol (:mod:`wamrt.drivers.puck`), WAM kinematics, and (issues 5 and 6) the WAM
+driver and the skeleton sources."""
