@@ -15,6 +15,8 @@ def test_demo_runs_and_reports() -> None:
     )
     assert r.returncode == 0, r.stderr
     out = r.stdout
-    assert "live nodes: system" in out
-    assert "NodeState x" in out and "SystemStatus x" in out
+    assert "live nodes: emulator-arm1, system" in out
+    assert "pendant Shift+Activate -> ACTIVE" in out
+    assert "safety module: ACTIVE -> IDLE (no position replies" in out  # the heartbeat fault
+    assert "NodeState x" in out and "SystemStatus x" in out and "SafetyStatus x" in out
     assert "exit code 0" in out

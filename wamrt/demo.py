@@ -1,9 +1,11 @@
-"""``wamrt demo``: the main job on embedded defaults.
+"""``wamrt demo``: the main job on embedded defaults, no hardware and no config file.
 
-What exists today is the runtime spine, so that is what the demo runs: a daemon with its nodes on a
-private loopback endpoint, a monitor that watches every wamrt message the way an operator would, a
-clean SIGTERM-style stop, and a short report. The arm emulator, skeleton source, intervention state
-machine and learner join the demo as they are built (issues 3-9).
+What exists today is the runtime spine and the emulated arm, so that is what the demo runs: a daemon on
+a private loopback endpoint hosting the ``system`` node and an emulated WAM (pucks and safety module on
+a socketcand server on 127.0.0.1), a monitor that watches every wamrt message as an operator would, a
+pendant Shift+Activate over zenoh, and a clean SIGTERM-style stop. With no WAM driver polling positions
+yet (issue 5), the emulated safety module does what the real one does: it idles the arm with a
+heartbeat fault. The skeleton source, intervention state machine and learner join as they are built.
 """
 
 from __future__ import annotations
@@ -16,23 +18,31 @@ from wamrt import keys
 from wamrt.aio import wait_first
 from wamrt.bus import Bus
 from wamrt.config import Config, NodeConfig, ZenohConfig
+from wamrt.messages import PendantCommand, SafetyStatus
 from wamrt.runtime import Runtime
 from wamrt.session import free_loopback_port, tool_config
 
+ARM = "arm1"
 
-def demo_config(port: int) -> Config:
+
+def demo_config(port: int, can_port: int) -> Config:
     return Config(
         rig="demo",
         zenoh=ZenohConfig(listen=[f"tcp/127.0.0.1:{port}"]),
-        nodes=[NodeConfig(name="system", kind="system")],
+        nodes=[
+            NodeConfig(name="system", kind="system"),
+            NodeConfig(name=f"emulator-{ARM}", kind="emulator", options={"arm": ARM, "port": can_port}),
+        ],
     )
 
 
 async def run_demo(duration: float = 3.0) -> int:
-    cfg = demo_config(free_loopback_port())
+    can_port = free_loopback_port()
+    cfg = demo_config(free_loopback_port(), can_port)
     runtime = Runtime(cfg)
     t0 = time.monotonic()
     counts: collections.Counter[str] = collections.Counter()
+    modes: list[str] = []
     async with asyncio.TaskGroup() as tg:
         daemon = tg.create_task(runtime.run())
         await wait_first(runtime.ready.wait(), asyncio.shield(daemon))
@@ -42,6 +52,9 @@ async def run_demo(duration: float = 3.0) -> int:
         async with await Bus.open(tool_config(cfg.zenoh), "the demo monitor's session") as monitor:
             sub = monitor.subscribe(f"{keys.rig_prefix(cfg.rig)}/**", None, maxsize=10_000)
             nodes = await monitor.alive(keys.node_token(cfg.rig, "*"))
+            (reply,) = await monitor.get(
+                keys.arm(cfg.rig, ARM, "pendant"), SafetyStatus, payload=PendantCommand(action="activate")
+            )
             end = asyncio.get_running_loop().time() + duration
             while (left := end - asyncio.get_running_loop().time()) > 0:
                 try:
@@ -49,11 +62,22 @@ async def run_demo(duration: float = 3.0) -> int:
                 except TimeoutError:
                     break
                 counts[type(r.msg).__name__] += 1
+                if isinstance(r.msg, SafetyStatus) and (not modes or modes[-1] != r.msg.mode):
+                    modes.append(r.msg.mode)
+                    last = r.msg
         t_stop = time.monotonic()
         runtime.request_stop("demo finished")
         code = await daemon
-    print("wamrt demo (runtime spine only: emulator, skeleton, FSM and learner are not built yet)")
-    print(f"  daemon up in {t_up * 1e3:.1f} ms; live nodes: {', '.join(n.rsplit('/', 1)[-1] for n in nodes)}")
+    names = ", ".join(n.rsplit("/", 1)[-1] for n in nodes)
+    print("wamrt demo: runtime spine + emulated WAM (driver, skeleton, FSM and learner are not built yet)")
+    print(f"  daemon up in {t_up * 1e3:.1f} ms; live nodes: {names}")
+    print(f"  emulated wam7w {ARM!r} on socketcand 127.0.0.1:{can_port}, bus can0")
+    print(f"  pendant Shift+Activate -> {reply.msg.mode if reply.msg else reply.error}")
+    if modes:
+        why = f" ({last.last_error})" if last.last_error else ""
+        print(
+            f"  safety module: {' -> '.join(modes)}{why}: nothing polls positions until the WAM driver exists"
+        )
     print(
         f"  monitored {sum(counts.values())} messages in {duration:.1f} s: "
         + ", ".join(f"{k} x{v}" for k, v in sorted(counts.items()))
