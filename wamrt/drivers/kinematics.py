@@ -10,23 +10,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wamrt.drivers.puck.units import Model
+from wamrt.drivers.wam_params import arm_params
 
 Array = NDArray[np.float64]
 
-# (a, alpha, d) per link, libbarrett config/wam7w.conf (§1.2); wam4 and wam7g differ as noted.
-_DH_7W = np.array(
-    [[0, -np.pi / 2, 0], [0, np.pi / 2, 0], [0.045, -np.pi / 2, 0.55], [-0.045, np.pi / 2, 0],
-     [0, -np.pi / 2, 0.30], [0, np.pi / 2, 0], [0, 0, 0.0609]]
-)  # fmt: skip
-
 
 def dh_table(model: Model) -> Array:
-    dh = _DH_7W.copy()
-    if model == "wam4":
-        return dh[:4]
-    if model == "wam7g":
-        dh[4, 2], dh[6, 2] = 0.453, 0.0
-    return dh
+    return arm_params(model).dh
 
 
 def link_transform(theta: float, a: float, alpha: float, d: float) -> Array:

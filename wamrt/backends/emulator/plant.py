@@ -14,13 +14,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wamrt.drivers.puck.units import Model, dof, j2mp
+from wamrt.drivers.wam_params import HOME, JOINT_LOWER, JOINT_UPPER
 
 Array = NDArray[np.float64]
 
-# Joint limits [rad] (wam-model.md §2.3: manual Table 6; J7 at the safe ±2.2).
-JOINT_LOWER = np.array([-2.6, -2.0, -2.8, -0.9, -4.76, -1.6, -2.2])
-JOINT_UPPER = np.array([2.6, 2.0, 2.8, 3.1, 1.24, 1.6, 2.2])
-HOME = np.array([0.0, -2.0, 0.0, 3.13, 0.0, 0.0, 0.0])  # libbarrett's home (wam-model.md §2.6)
 # Rough joint-side inertia (reflected rotor inertia, §3.3, plus a share of the links) and damping.
 INERTIA = np.array([0.75, 0.85, 0.25, 0.2, 0.012, 0.012, 0.002])
 DAMPING = np.array([1.5, 1.5, 0.6, 0.5, 0.05, 0.05, 0.01])

@@ -1,0 +1,104 @@
+"""The WAM's numbers, one source of truth for kinematics, gravity, the MuJoCo model and the plants.
+
+Every value is a fact from ``shared/reference/wam-model.md`` (libbarrett's ``config/wam7w.conf`` /
+``wam4.conf`` / ``wam7g.conf``, the manual's joint limits), re-expressed as arrays. Frames are libbarrett's
+standard DH frames: frame 0 at the shoulder centre, z up, 0.346 m above the mounting plate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from wamrt.drivers.puck.units import Model, dof
+
+Array = NDArray[np.float64]
+
+SHOULDER_HEIGHT = 0.346  # shoulder centre above the mounting plate (wam-model.md §0)
+GRAVITY = 9.81
+
+# DH rows (a, alpha, d), wam-model.md §1.2 (standard DH: Rz(θ)·Tz(d)·Tx(a)·Rx(α)).
+_DH_7W = np.array(
+    [[0, -np.pi / 2, 0], [0, np.pi / 2, 0], [0.045, -np.pi / 2, 0.55], [-0.045, np.pi / 2, 0],
+     [0, -np.pi / 2, 0.30], [0, np.pi / 2, 0], [0, 0, 0.0609]]
+)  # fmt: skip
+TOOLPLATE_4DOF = 0.36  # wam4: tool plate d beyond frame 4
+
+# Link inertials in DH frame i (§2.1): mass, COM (x, y, z), inertia about the COM (Ixx Iyy Izz Ixy Ixz Iyz).
+_MASS_7W = np.array([10.7677, 3.8749, 1.8023, 2.17266212, 0.35655692, 0.40915886, 0.07548270])
+_COM_7W = np.array(
+    [[-0.00443, 0.12189, -0.00066], [-0.00237, 0.03106, 0.01542], [-0.03826, 0.20751, 0.00003],
+     [0.00553408, 0.00006822, 0.11927695], [0.00005483, 0.02886286, 0.00148493],
+     [-0.00005923, -0.01686123, 0.02419052], [0.00014836, 0.00007252, -0.00335185]]
+)  # fmt: skip
+_INERTIA_7W = np.array(
+    [[0.13488033, 0.11328369, 0.09046330, -0.00213041, -0.00012485, 0.00068555],
+     [0.02140958, 0.01377875, 0.01558906, 0.00027172, 0.00002461, -0.00181920],
+     [0.05911077, 0.00324550, 0.05927043, -0.00249612, 0.00000738, -0.00001767],
+     [0.01067491, 0.01058659, 0.00282036, 0.00004503, -0.00135557, -0.00011002],
+     [0.00037112, 0.00019434, 0.00038209, -0.00000008, -0.00000003, -0.00001613],
+     [0.00054889, 0.00023846, 0.00045133, 0.00000019, -0.00000010, -0.00004430],
+     [0.00003911, 0.00003877, 0.00007614, 0.00000019, 0, 0]]
+)  # fmt: skip
+# wam4's blank outer link replaces link 4 (§2.1).
+_LINK4_BLANK = (1.0651, [0.01095, -0.00003, 0.14054], [0.01848577, 0.01891658, 0.00197517, 0.00000219,
+                                                        -0.00160868, 0.00000515])  # fmt: skip
+
+# Joint limits [rad]: manual Table 6, J7 at the safe ±2.2 (§2.3).
+JOINT_LOWER = np.array([-2.6, -2.0, -2.8, -0.9, -4.76, -1.6, -2.2])
+JOINT_UPPER = np.array([2.6, 2.0, 2.8, 3.1, 1.24, 1.6, 2.2])
+# Reflected rotor inertia per joint (§3.3) as MuJoCo armature.
+ARMATURE = np.array([0.205, 0.189, 0.067, 0.038, 0.0028, 0.0028, 0.0003])
+# Modest joint damping [N·m·s] and Coulomb friction [N·m] of the cable drives (unpublished: chosen small).
+DAMPING = np.array([0.5, 0.5, 0.25, 0.25, 0.02, 0.02, 0.005])
+FRICTION = np.array([0.3, 0.3, 0.15, 0.15, 0.02, 0.02, 0.005])
+# Joint torque limits of the actuators [N·m]: libbarrett's control_signal_limit, J2 raised to 30 because
+# gravity on the task lines reaches ~26 N·m (§2.5, §7).
+TORQUE_LIMIT = np.array([25.0, 30.0, 15.0, 15.0, 5.0, 5.0, 5.0])
+HOME = np.array([0.0, -2.0, 0.0, 3.13, 0.0, 0.0, 0.0])  # libbarrett zerocal home (§2.6)
+HOME_7G = np.array([0.0, -2.0, 0.0, 3.13, 0.0, 1.57, 0.0])
+
+
+@dataclass(frozen=True)
+class ArmParams:
+    """Everything about one WAM model that kinematics, dynamics and the MuJoCo model need."""
+
+    model: Model
+    dh: Array  # (n, 3): a, alpha, d
+    mass: Array  # (n,)
+    com: Array  # (n, 3) in DH frame i
+    inertia: Array  # (n, 6) Ixx Iyy Izz Ixy Ixz Iyz about the COM
+    lower: Array
+    upper: Array
+    armature: Array
+    damping: Array
+    friction: Array
+    torque_limit: Array
+    home: Array
+    tool_offset: float  # tool plate along z of the last frame (0 for 7-DOF: the tool plate is frame 7)
+
+    @property
+    def n(self) -> int:
+        return len(self.mass)
+
+
+def arm_params(model: Model = "wam7w") -> ArmParams:
+    n = dof(model)
+    dh = _DH_7W.copy()
+    mass, com, inertia = _MASS_7W.copy(), _COM_7W.copy(), _INERTIA_7W.copy()
+    tool_offset = 0.0
+    home = HOME
+    if model == "wam4":
+        mass[3], com[3], inertia[3] = _LINK4_BLANK[0], _LINK4_BLANK[1], _LINK4_BLANK[2]
+        tool_offset = TOOLPLATE_4DOF
+    elif model == "wam7g":
+        dh[4, 2], dh[6, 2] = 0.453, 0.0
+        home = HOME_7G
+    return ArmParams(
+        model=model, dh=dh[:n], mass=mass[:n], com=com[:n], inertia=inertia[:n], lower=JOINT_LOWER[:n].copy(),
+        upper=JOINT_UPPER[:n].copy(), armature=ARMATURE[:n].copy(), damping=DAMPING[:n].copy(),
+        friction=FRICTION[:n].copy(), torque_limit=TORQUE_LIMIT[:n].copy(), home=home[:n].copy(),
+        tool_offset=tool_offset,
+    )  # fmt: skip
