@@ -181,7 +181,13 @@ def emulate_config(cfg: Config, args: argparse.Namespace) -> Config:
                    "start_in_estop": args.estop}  # fmt: skip
         if args.log:
             options["log"] = args.log if len(arms) == 1 else f"{arm.name}-{args.log}"
-        nodes.append(NodeConfig(name=f"emulator-{arm.name}", kind="emulator", options=options))
+        if len(arms) == 2:  # the dual-arm rig: both arms in one MuJoCo scene, facing each other
+            options |= {"scene": "dual", "scene_arm": i + 1}
+        if args.viewer and i == 0:
+            options["viewer"] = True
+        nodes.append(
+            NodeConfig(name=f"emulator-{arm.name}", kind="emulator", backend=args.plant, options=options)
+        )
     listen = args.listen or ["tcp/127.0.0.1:7448"]
     connect = [e for e in (args.connect or tool_endpoints(cfg.zenoh)) if e not in listen]  # not itself
     zenoh_cfg = msgspec.structs.replace(cfg.zenoh, mode="peer", listen=listen, connect=connect)
@@ -282,6 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
     emulate.add_argument("--connect", action="append", metavar="ENDPOINT", help="zenoh endpoint to join")
     emulate.add_argument("--log", metavar="FILE", help="record the CAN traffic (.log, .asc, .blf)")
     emulate.add_argument("--estop", action="store_true", help="start with the E-stop pressed")
+    emulate.add_argument("--plant", choices=["mujoco", "kinematic"], default="mujoco", help="physics plant")
+    emulate.add_argument("--viewer", action="store_true", help="open MuJoCo's viewer (needs a display)")
     emulate.set_defaults(func=cmd_emulate)
 
     pendant = sub.add_parser("pendant", help="press a pendant button on an emulated arm")

@@ -86,7 +86,16 @@ async def test_emulator_on_vcan0() -> None:
 
 
 def _args(**kw: object) -> argparse.Namespace:
-    base = {"arm": None, "port": None, "listen": None, "connect": None, "log": None, "estop": False}
+    base = {
+        "arm": None,
+        "port": None,
+        "listen": None,
+        "connect": None,
+        "log": None,
+        "estop": False,
+        "plant": "mujoco",
+        "viewer": False,
+    }
     return argparse.Namespace(**(base | kw))
 
 

@@ -115,6 +115,9 @@ class EmulatedArm:
         self._tau[index] = nm
         self.plant.set_motor_torques(self._tau)
 
+    def set_braking(self, index: int, on: bool) -> None:
+        self.plant.set_braking(index, on)
+
     def counts_to_joint(self, counts: np.ndarray) -> np.ndarray:
         return self._transforms.counts_to_joint(counts)
 

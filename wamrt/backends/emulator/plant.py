@@ -32,6 +32,9 @@ class Plant(ABC):
     def set_motor_torques(self, tau: Array) -> None:
         """Motor torques [N·m] to apply from now on (zero for idle motors)."""
 
+    def set_braking(self, motor: int, on: bool) -> None:
+        """Brake *motor* (a puck not in torque mode ties its phases together); no-op by default."""
+
     @abstractmethod
     def step(self, dt: float) -> None:
         """Advance the plant by *dt* seconds."""

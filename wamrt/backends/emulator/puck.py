@@ -53,7 +53,9 @@ class EmulatedPuck(EmulatedNode):
     # -- torque --------------------------------------------------------------------------------
     def _set_mode(self, value: int) -> None:
         self.values["MODE"] = value
-        if value != MotorMode.TORQUE:
+        torque_mode = value == MotorMode.TORQUE
+        self.arm.set_braking(self.motor, not torque_mode)
+        if not torque_mode:
             self.arm.set_motor_torque(self.motor, 0.0)
 
     def _set_torque(self, value: int) -> None:
@@ -84,6 +86,7 @@ class EmulatedPuck(EmulatedNode):
     def power_off(self) -> None:
         super().power_off()
         self.arm.set_motor_torque(self.motor, 0.0)
+        self.arm.set_braking(self.motor, True)
 
     def power_on(self) -> None:
         super().power_on()

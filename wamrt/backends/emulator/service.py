@@ -25,6 +25,9 @@ from wamrt.backends.can.socketcand import SocketcandServer
 from wamrt.backends.can.transport import open_bus
 from wamrt.backends.emulator.arm import EmulatedArm
 from wamrt.backends.emulator.link import BusLink, HubLink
+from wamrt.backends.emulator.mujoco_model import dual_arm_scene, single_arm_scene
+from wamrt.backends.emulator.mujoco_plant import MujocoScene, scenes
+from wamrt.backends.emulator.plant import JointDynamicsPlant, Plant
 from wamrt.bus import Request
 from wamrt.config import CanConfig
 from wamrt.errors import WamrtError
@@ -50,6 +53,25 @@ class EmulatorOptions(msgspec.Struct, forbid_unknown_fields=True):
     bus_limit: bool = True  # frames beyond 1 Mbit/s are delayed as on a real bus
     log: str | None = None  # record all traffic (.log candump, .asc, .blf, ...)
     status_interval_s: Annotated[float, Meta(gt=0)] = 1.0
+    # MuJoCo backend: the scene this arm is in, and which of its arms it is (dual: 1 or 2).
+    scene: Literal["single", "dual"] = "single"
+    scene_arm: Annotated[int, Meta(ge=1, le=2)] = 1
+    bottles: bool = True
+    timestep_s: Annotated[float, Meta(gt=0, le=0.01)] = 1e-3
+    viewer: bool = False  # MuJoCo's passive viewer, where a display exists
+
+
+def open_viewer(scene: MujocoScene | None):  # type: ignore[no-untyped-def]
+    """MuJoCo's passive viewer on *scene*; a clear error where there is no display or no MuJoCo plant."""
+    import os
+
+    if scene is None:
+        raise WamrtError("viewer: only the mujoco backend has something to show")
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise WamrtError("viewer: no display here (DISPLAY/WAYLAND_DISPLAY unset); render offscreen instead")
+    import mujoco.viewer
+
+    return mujoco.viewer.launch_passive(scene.model, scene.data)
 
 
 def safety_status(arm_name: str, arm: EmulatedArm, seq: int) -> SafetyStatus:
@@ -75,12 +97,30 @@ def safety_status(arm_name: str, arm: EmulatedArm, seq: int) -> SafetyStatus:
 class EmulatorNode(Node):
     kind = "emulator"
     Options = EmulatorOptions
+    backends = ("mujoco", "kinematic")  # the plant: MuJoCo physics (default) or joint dynamics
+
+    def _plant(self, o: EmulatorOptions) -> Plant:
+        if self.ctx.cfg.backend == "kinematic":
+            return JointDynamicsPlant(o.model)
+        if o.scene == "dual" and o.model != "wam7w":
+            raise WamrtError("the dual-arm scene has two wam7w arms")
+        spec = (
+            dual_arm_scene(o.timestep_s, o.bottles)
+            if o.scene == "dual"
+            else single_arm_scene(o.timestep_s, o.bottles, o.model)
+        )
+        self._scene_key = f"{o.scene}:{o.model}:{o.timestep_s}:{o.bottles}"
+        scene = scenes.acquire(self._scene_key, lambda: MujocoScene(spec))
+        self.scene = scene
+        return scene.arms[f"arm{o.scene_arm}"]
 
     async def configure(self) -> None:
         o: EmulatorOptions = self.ctx.options  # type: ignore[assignment]
         self.hub = CanHub(o.channel, limit=o.bus_limit)
+        self.scene: MujocoScene | None = None
         self.arm = EmulatedArm(
             o.model,
+            self._plant(o),
             vers=o.vers,
             safety_vers=o.safety_vers,
             heartbeat_timeout=o.heartbeat_timeout_s,
@@ -98,6 +138,9 @@ class EmulatorNode(Node):
                 CanConfig(interface=o.interface, channel=o.channel, options=o.can_options)
             )
         self.recorder = HubRecorder(self.hub, o.log) if o.log else None
+        self.viewer = None
+        if o.viewer:
+            self.viewer = open_viewer(self.scene)
 
     async def start(self) -> None:
         o: EmulatorOptions = self.ctx.options  # type: ignore[assignment]
@@ -143,7 +186,10 @@ class EmulatorNode(Node):
             last_key: tuple[object, ...] = ()
             last_sent = 0.0
             reported_errors = 0
-            async for _ in self.ctx.every(0.01):
+            async for tick in self.ctx.every(0.01):
+                if self.viewer is not None and tick % 3 == 0 and self.scene is not None:
+                    with self.scene.lock:
+                        self.viewer.sync()
                 sm = self.arm.safety
                 key = (sm.mode, tuple(sm.faults.latched()), self.arm.pendant_state(), sm.last_error)
                 now = time.monotonic()
@@ -157,9 +203,16 @@ class EmulatorNode(Node):
                     self.log.warning("emulator link errors so far: %d", reported_errors)
 
     async def stop(self) -> None:
-        for closer in (getattr(self, "link", None), getattr(self, "recorder", None)):
+        for closer in (
+            getattr(self, "link", None),
+            getattr(self, "recorder", None),
+            getattr(self, "viewer", None),
+        ):
             if closer is not None:
                 closer.close()
+        if getattr(self, "_scene_key", None):
+            scenes.release(self._scene_key)
+            self._scene_key = None
         server = getattr(self, "server", None)
         if server is not None:
             await server.close()

@@ -1,0 +1,187 @@
+"""The MuJoCo physics plant: a scene of one or two WAMs and the bottles, stepped at ``timestep``.
+
+:class:`MujocoScene` owns the model and data; :class:`MujocoArmPlant` is one arm of it behind the
+:class:`~wamrt.backends.emulator.plant.Plant` interface the emulated pucks drive: motor torques in
+(to joint torques through ``j2mpᵀ``, i.e. j2mt⁻¹, puck-protocol.md §7.2), motor angles out (``j2mp·q``;
+the pucks turn them into encoder counts with CTS, so P and MECH stay consistent). A puck that is not in
+torque mode brakes its motor (IDLE ties the phases together: resistive braking), so an idled arm sinks
+slowly instead of falling.
+
+Stepping: the scene's first arm advances it (``step(dt)``, which the emulated arm calls from its clock
+and on every frame: real time); :meth:`MujocoScene.step` runs it lock-stepped or faster than real time.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+
+import mujoco
+import numpy as np
+
+from wamrt.backends.emulator.mujoco_model import SceneSpec, compile_scene
+from wamrt.backends.emulator.plant import Array, Plant
+from wamrt.drivers.puck.units import j2mp
+from wamrt.drivers.wam_params import arm_params
+
+BRAKE_DAMPING = np.array([40.0, 40.0, 20.0, 20.0, 1.0, 1.0, 0.2])  # N·m·s while a motor is braked
+KNOCK_TILT = np.deg2rad(45.0)  # a bottle tilted past this is knocked (DESIGN.md §4)
+KNOCK_SHIFT = 0.05  # ... and so is one that left its spot by more than this [m]
+
+
+class MujocoScene:
+    """The scene's model and data, thread-safe; arms are views into it."""
+
+    def __init__(self, spec: SceneSpec, q0: dict[str, Array] | None = None) -> None:
+        self.spec = spec
+        self.model = compile_scene(spec)
+        self.data = mujoco.MjData(self.model)
+        self.lock = threading.RLock()
+        self._carry = 0.0
+        self.arms = {p.name: MujocoArmPlant(self, p.name, p.model, i == 0) for i, p in enumerate(spec.arms)}
+        for name, arm in self.arms.items():
+            arm.set_joint_positions((q0 or {}).get(name, arm.params.home))
+        self._bottles = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"bottle/{b.name}")
+                         for b in spec.bottles]  # fmt: skip
+        mujoco.mj_forward(self.model, self.data)
+        self._spots = self.data.xpos[self._bottles, :2].copy() if self._bottles else np.zeros((0, 2))
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def step(self, n: int = 1) -> None:
+        """Advance *n* physics steps (lock-step / faster than real time)."""
+        with self.lock:
+            for arm in self.arms.values():
+                arm._apply()
+            for _ in range(n):
+                mujoco.mj_step(self.model, self.data)
+
+    def advance(self, dt: float) -> None:
+        """Advance by *dt* seconds of simulated time, in whole steps (the remainder carries over)."""
+        steps, self._carry = divmod(self._carry + dt, self.model.opt.timestep)
+        if steps:
+            self.step(int(steps))
+
+    def bottles_knocked(self) -> list[str]:
+        """Names of the bottles tilted past 45° or moved off their spot (B of the reward, eq. 5)."""
+        with self.lock:
+            out = []
+            for b, body, spot in zip(self.spec.bottles, self._bottles, self._spots, strict=True):
+                up = self.data.xmat[body].reshape(3, 3)[:, 2]
+                tilt = np.arccos(np.clip(up[2], -1.0, 1.0))
+                if tilt > KNOCK_TILT or np.linalg.norm(self.data.xpos[body, :2] - spot) > KNOCK_SHIFT:
+                    out.append(b.name)
+            return out
+
+    def bottle_positions(self) -> dict[str, Array]:
+        with self.lock:
+            return {
+                b.name: self.data.xpos[i].copy()
+                for b, i in zip(self.spec.bottles, self._bottles, strict=True)
+            }
+
+
+class SharedScenes:
+    """The scenes of one process, shared by its emulator nodes (the two arms of the dual-arm rig live in
+    one scene), created on first use and dropped with their last user."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._scenes: dict[str, tuple[MujocoScene, int]] = {}
+
+    def acquire(self, key: str, make: Callable[[], MujocoScene]) -> MujocoScene:
+        with self._lock:
+            scene, users = self._scenes.get(key) or (make(), 0)
+            self._scenes[key] = (scene, users + 1)
+            return scene
+
+    def release(self, key: str) -> None:
+        with self._lock:
+            scene, users = self._scenes[key]
+            if users <= 1:
+                del self._scenes[key]
+            else:
+                self._scenes[key] = (scene, users - 1)
+
+
+scenes = SharedScenes()
+
+
+class MujocoArmPlant(Plant):
+    """One WAM of a :class:`MujocoScene`, as the emulated pucks see it."""
+
+    def __init__(self, scene: MujocoScene, name: str, model: str, drives_clock: bool) -> None:
+        self.scene = scene
+        self.name = name
+        self.model = model  # type: ignore[assignment]
+        self.params = arm_params(self.model)
+        m = scene.model
+        joints = [
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{name}/j{i + 1}") for i in range(self.params.n)
+        ]
+        self._qadr = np.array([m.jnt_qposadr[j] for j in joints])
+        self._dadr = np.array([m.jnt_dofadr[j] for j in joints])
+        self._act = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{name}/a{i + 1}")
+                              for i in range(self.params.n)])  # fmt: skip
+        self._tool = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{name}/tool")
+        self._j2mp = j2mp(self.model)
+        self._coupled = np.abs(self._j2mp) > 0  # motor i moves joint j
+        self._tau_joint = np.zeros(self.params.n)
+        self._braked = np.ones(self.params.n, dtype=bool)  # pucks power up idle
+        self._drives_clock = drives_clock
+        self._update_damping()
+
+    # -- Plant ---------------------------------------------------------------------------------------
+    def set_motor_torques(self, tau: Array) -> None:
+        tau_j = self._j2mp.T @ np.asarray(tau, dtype=float)  # τ_joint = j2mpᵀ τ_motor
+        with self.scene.lock:
+            self._tau_joint = tau_j
+
+    def set_braking(self, motor: int, on: bool) -> None:
+        with self.scene.lock:
+            if self._braked[motor] != on:
+                self._braked[motor] = on
+                self._update_damping()
+
+    def step(self, dt: float) -> None:
+        if self._drives_clock:
+            self.scene.advance(dt)
+
+    def motor_angles(self) -> Array:
+        return self._j2mp @ self.joint_positions()
+
+    def joint_positions(self) -> Array:
+        with self.scene.lock:
+            return self.scene.data.qpos[self._qadr].copy()
+
+    # -- scene side -------------------------------------------------------------------------------
+    def _apply(self) -> None:
+        self.scene.data.ctrl[self._act] = self._tau_joint  # clipped to ctrlrange by MuJoCo
+
+    def _update_damping(self) -> None:
+        braked_joint = (self._coupled & self._braked[:, None]).any(axis=0)
+        self.scene.model.dof_damping[self._dadr] = self.params.damping + np.where(
+            braked_joint, BRAKE_DAMPING[: self.params.n], 0.0
+        )
+
+    def set_joint_positions(self, q: Array) -> None:
+        with self.scene.lock:
+            self.scene.data.qpos[self._qadr] = q
+            self.scene.data.qvel[self._dadr] = 0.0
+            mujoco.mj_forward(self.scene.model, self.scene.data)
+
+    def joint_velocities(self) -> Array:
+        with self.scene.lock:
+            return self.scene.data.qvel[self._dadr].copy()
+
+    def tool_position(self) -> Array:
+        """Tool plate position in world coordinates."""
+        with self.scene.lock:
+            return self.scene.data.site_xpos[self._tool].copy()
+
+    def gravity_torques(self) -> Array:
+        """What MuJoCo says the joints need to hold the arm here (qfrc_bias at the current state)."""
+        with self.scene.lock:
+            return self.scene.data.qfrc_bias[self._dadr].copy()
