@@ -132,7 +132,9 @@ def wait_awake(host: ScriptedHost, nodes: range, timeout: float = 2.0) -> None:
             assert time.monotonic() < deadline, f"puck {n} did not wake"
 
 
-def start_up(host: ScriptedHost, model: str = "wam7w", window: float = 0.001) -> list[int]:
+def start_up(
+    host: ScriptedHost, model: str = "wam7w", window: float = 0.001, home: list[float] | None = None
+) -> list[int]:
     """Steps 2-10 of §10; returns the defined home counts. *window*: enumeration wait (libbarrett: 1 ms)."""
     found = host.enumerate(window)
     n = 4 if model == "wam4" else 7
@@ -157,7 +159,7 @@ def start_up(host: ScriptedHost, model: str = "wam7w", window: float = 0.001) ->
     t = Transforms.for_arm(model, np.array(cts, dtype=float))  # type: ignore[arg-type]
     mech = [host.get(node, MECH) for node in range(1, n + 1)]  # step 8
     assert all(0 <= m < 4096 for m in mech)
-    counts = t.joint_to_counts(np.array(HOME[:n])).tolist()
+    counts = t.joint_to_counts(np.array((home or HOME)[:n])).tolist()
     host.define_position(counts)
     assert host.get(SM, SM_ZERO) == 1
     for node in range(1, n + 1):  # step 9: no joint encoder initialised

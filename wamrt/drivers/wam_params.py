@@ -46,9 +46,10 @@ _INERTIA_7W = np.array(
 _LINK4_BLANK = (1.0651, [0.01095, -0.00003, 0.14054], [0.01848577, 0.01891658, 0.00197517, 0.00000219,
                                                         -0.00160868, 0.00000515])  # fmt: skip
 
-# Joint limits [rad]: manual Table 6, J7 at the safe ±2.2 (§2.3).
+# Joint limits [rad]: manual Table 6, J7 at the safe ±2.2 (§2.3); J4's stop at 3.13, libbarrett's home,
+# which is the folded pose against the J2 and J4 stops (§2.6) and lies just past the manual's 3.1.
 JOINT_LOWER = np.array([-2.6, -2.0, -2.8, -0.9, -4.76, -1.6, -2.2])
-JOINT_UPPER = np.array([2.6, 2.0, 2.8, 3.1, 1.24, 1.6, 2.2])
+JOINT_UPPER = np.array([2.6, 2.0, 2.8, 3.13, 1.24, 1.6, 2.2])
 # Reflected rotor inertia per joint (§3.3) as MuJoCo armature.
 ARMATURE = np.array([0.205, 0.189, 0.067, 0.038, 0.0028, 0.0028, 0.0003])
 # Modest joint damping [N·m·s] and Coulomb friction [N·m] of the cable drives (unpublished: chosen small).
