@@ -224,6 +224,31 @@ def cmd_pendant(args: argparse.Namespace) -> int:
     return asyncio.run(main())
 
 
+def cmd_sim_pass(args: argparse.Namespace) -> int:
+    """A straight-line tool pass through the paper's scene in MuJoCo: B, path length, frames, top view."""
+    from wamrt.backends.emulator.mujoco_model import dual_arm_scene, single_arm_scene
+    from wamrt.backends.emulator.mujoco_plant import MujocoScene
+    from wamrt.backends.emulator.render import FrameRecorder, top_view
+    from wamrt.backends.emulator.task_pass import run_pass
+
+    scene = MujocoScene(dual_arm_scene() if args.dual else single_arm_scene())
+    start = scene.bottle_positions()
+    recorder = FrameRecorder(scene, args.frames, fps=args.fps) if args.frames else None
+    try:
+        result = run_pass(scene, offset=args.offset, duration=args.duration, on_step=recorder)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    print(f"tool pass at x = {0.5 + args.offset:.3f} m: B = {len(result.knocked)}"
+          f" ({', '.join(result.knocked) or 'none knocked'}), path {result.path_length:.3f} m")  # fmt: skip
+    if recorder is not None:
+        mp4 = recorder.write_mp4(f"{args.frames}/pass.mp4", fps=args.fps)
+        print(f"{len(recorder.frames)} frames in {args.frames}" + (f", {mp4}" if mp4 else " (no MP4 writer)"))
+    if args.plot:
+        print(f"top view: {top_view(result.tool_path, result.bottles, start, result.knocked, args.plot)}")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from wamrt.demo import run_demo
 
@@ -274,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     show.set_defaults(func=cmd_config_show)
 
     bench = sub.add_parser("bench", help="run a benchmark, print its figures and write JSON")
-    bench.add_argument("what", choices=["bus", "emulator"])
+    bench.add_argument("what", choices=["bus", "emulator", "physics"])
     bench.add_argument("--count", type=int, default=5000, help="round trips to time")
     bench.add_argument("--seconds", type=float, default=3.0, help="duration of the throughput run")
     bench.add_argument("--out", help="JSON output file (default bench/results/WHAT.json)")
@@ -297,6 +322,17 @@ def build_parser() -> argparse.ArgumentParser:
     pendant.add_argument("--arm", help="arm name (default: the config's first arm, or arm1)")
     tool(pendant)
     pendant.set_defaults(func=cmd_pendant)
+
+    sim = sub.add_parser("sim", help="runs in the MuJoCo scene without the CAN side")
+    ssub = sim.add_subparsers(dest="sim_command", required=True, metavar="ACTION")
+    spass = ssub.add_parser("pass", help="a straight-line tool pass along the task line: which bottles fall")
+    spass.add_argument("--offset", type=float, default=0.0, help="shift the line in x [m] (0.1: misses)")
+    spass.add_argument("--duration", type=float, default=6.0, help="seconds of simulated time for the pass")
+    spass.add_argument("--dual", action="store_true", help="in the dual-arm scene")
+    spass.add_argument("--frames", metavar="DIR", help="render PNG frames (and MP4 if a writer exists)")
+    spass.add_argument("--fps", type=float, default=10.0)
+    spass.add_argument("--plot", metavar="PNG", help="write a top view of tool path and bottles")
+    spass.set_defaults(func=cmd_sim_pass)
 
     demo = sub.add_parser("demo", help="the main job on embedded defaults, no hardware needed")
     demo.add_argument("--duration", type=float, default=3.0, help="seconds to run the rig")

@@ -139,6 +139,16 @@ class MujocoArmPlant(Plant):
         with self.scene.lock:
             self._tau_joint = tau_j
 
+    def set_joint_torques(self, tau: Array) -> None:
+        """Joint torques directly (MuJoCo-side controllers and tests; the pucks use motor torques)."""
+        with self.scene.lock:
+            self._tau_joint = np.asarray(tau, dtype=float).copy()
+
+    def release_brakes(self) -> None:
+        with self.scene.lock:
+            self._braked[:] = False
+            self._update_damping()
+
     def set_braking(self, motor: int, on: bool) -> None:
         with self.scene.lock:
             if self._braked[motor] != on:
