@@ -195,6 +195,10 @@ def emulate_config(cfg: Config, args: argparse.Namespace) -> Config:
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
+    if args.viewer and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise WamrtError(
+            "--viewer needs a display (DISPLAY/WAYLAND_DISPLAY unset); try `wamrt sim pass --frames`"
+        )
     return _host(emulate_config(_config(args.config), args), args.verbose)
 
 

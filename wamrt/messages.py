@@ -159,6 +159,15 @@ class CanBusLoad(Message):
     stamp: float = 0.0
 
 
+class BottleState(Message):
+    """The scene's bottles, on ``wamrt/{rig}/scene/bottles`` (1 Hz, from the MuJoCo plant): B of eq. 5."""
+
+    knocked: list[str] = []
+    count: int = 0  # B: bottles tilted past 45° or moved off their spot
+    positions: dict[str, list[float]] = {}
+    stamp: float = 0.0
+
+
 class PendantCommand(Message):
     """An operator's pendant action, sent to the emulator's ``wamrt/{rig}/arm/{arm}/pendant`` queryable."""
 

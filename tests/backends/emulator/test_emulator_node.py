@@ -150,3 +150,26 @@ async def test_dual_arm_rig_two_buses_one_process() -> None:
     finally:
         for h in hosts:
             h.shutdown()
+
+
+def test_viewer_without_a_display_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in __import__("os").environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    r = subprocess.run([sys.executable, "-m", "wamrt", "emulate", "--viewer"], capture_output=True, text=True,
+                       env=env, timeout=60)  # fmt: skip
+    assert r.returncode == 2 and r.stderr.startswith("wamrt: error: --viewer needs a display")
+
+
+async def test_mujoco_emulator_reports_the_bottles() -> None:
+    from wamrt.messages import BottleState
+
+    cfg = emulator_config(interface="virtual", channel=f"emu-b-{next(_channels)}", status_interval_s=0.2)
+
+    async def body(bus: Bus) -> None:
+        sub = bus.subscribe("wamrt/emu/scene/bottles", BottleState)
+        state = (await sub.recv(timeout=5)).msg
+        assert state.count == 0 and set(state.positions) == {"C1", "D1"}
+
+    await _run(cfg, body)

@@ -79,3 +79,16 @@ def test_a_bottle_pushed_over_counts_as_knocked() -> None:
     scene.data.xfrc_applied[body] = 0
     scene.step(700)
     assert scene.bottles_knocked() == ["C1"]
+
+
+def test_the_scene_model_has_the_kinematic_gravity_model() -> None:
+    from wamrt.drivers.kinematics import gravity_torques
+
+    scene = MujocoScene(SceneSpec(table=False))
+    plant = scene.arms["arm1"]
+    p = arm_params("wam7w")
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        q = rng.uniform(p.lower, p.upper)
+        plant.set_joint_positions(q)
+        assert np.abs(plant.gravity_torques() - gravity_torques(q, "wam7w")).max() < 1e-9

@@ -31,7 +31,7 @@ from wamrt.backends.emulator.plant import JointDynamicsPlant, Plant
 from wamrt.bus import Request
 from wamrt.config import CanConfig
 from wamrt.errors import WamrtError
-from wamrt.messages import CanBusLoad, PendantCommand, SafetyStatus
+from wamrt.messages import BottleState, CanBusLoad, PendantCommand, SafetyStatus
 from wamrt.node import Node
 
 DEFAULT_PORT = 29536
@@ -152,6 +152,12 @@ class EmulatorNode(Node):
             self.link = BusLink(self.arm, self.can_bus)  # type: ignore[arg-type]
             where = f"python-can {o.interface}"
         self.load_pub = self.ctx.bus.publisher(keys.arm(self.ctx.rig, o.arm, "bus"), CanBusLoad)
+        # One node per scene reports its bottles: the one driving the scene's first arm.
+        self.bottles_pub = (
+            self.ctx.bus.publisher(f"{keys.rig_prefix(self.ctx.rig)}/scene/bottles", BottleState)
+            if self.scene is not None and o.scene_arm == 1
+            else None
+        )
         self.status_pub = self.ctx.bus.publisher(keys.arm(self.ctx.rig, o.arm, "safety"), SafetyStatus)
         self.pendant_q = self.ctx.bus.queryable(keys.arm(self.ctx.rig, o.arm, "pendant"), PendantCommand)
         self.log.info("emulated %s %r on %s bus %s", o.model, o.arm, where, o.channel)
@@ -171,6 +177,12 @@ class EmulatorNode(Node):
             utilisation=round(s.utilisation, 4), delayed=s.delayed, dropped=s.dropped,
             max_delay_s=s.max_delay, stamp=time.time(),
         )  # fmt: skip
+
+    def bottle_state(self) -> BottleState:
+        assert self.scene is not None
+        knocked = self.scene.bottles_knocked()
+        positions = {k: [round(float(x), 4) for x in v] for k, v in self.scene.bottle_positions().items()}
+        return BottleState(knocked=knocked, count=len(knocked), positions=positions, stamp=time.time())
 
     async def _pendant(self, req: Request[PendantCommand]) -> SafetyStatus:
         assert req.msg is not None
@@ -196,6 +208,8 @@ class EmulatorNode(Node):
                 if key != last_key or now - last_sent >= o.status_interval_s:
                     if now - last_sent >= o.status_interval_s:
                         self.load_pub.put(self.bus_load())
+                        if self.bottles_pub is not None:
+                            self.bottles_pub.put(self.bottle_state())
                     self.status_pub.put(self.status())
                     last_key, last_sent = key, now
                 if self.link.errors != reported_errors:
@@ -221,6 +235,7 @@ class EmulatorNode(Node):
         for item in (
             getattr(self, "status_pub", None),
             getattr(self, "load_pub", None),
+            getattr(self, "bottles_pub", None),
             getattr(self, "pendant_q", None),
         ):
             if item is not None:
