@@ -257,7 +257,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from wamrt.demo import run_demo
 
     setup_logging("warning", verbose=args.verbose)
-    return asyncio.run(run_demo(duration=args.duration))
+    return asyncio.run(run_demo(duration=args.duration, out_dir=args.out))
 
 
 # -- parser ----------------------------------------------------------------------------------------
@@ -340,6 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="the main job on embedded defaults, no hardware needed")
     demo.add_argument("--duration", type=float, default=3.0, help="seconds to run the rig")
+    demo.add_argument("--out", default="wamrt-demo", help="directory for the demo's plots")
     demo.set_defaults(func=cmd_demo)
     return p
 

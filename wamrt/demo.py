@@ -5,7 +5,9 @@ a private loopback endpoint hosting the ``system`` node and an emulated WAM (puc
 a socketcand server on 127.0.0.1), a monitor that watches every wamrt message as an operator would, a
 pendant Shift+Activate over zenoh, and a clean SIGTERM-style stop. With no WAM driver polling positions
 yet (issue 5), the emulated safety module does what the real one does: it idles the arm with a
-heartbeat fault. The skeleton source, intervention state machine and learner join as they are built.
+heartbeat fault. Then the paper's nominal straight-line trajectory runs in the MuJoCo scene: it knocks
+both bottles (the reason for the user's intervention), and a top view is written. The skeleton source,
+intervention state machine and learner join as they are built.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import time
+from pathlib import Path
 
 from wamrt import keys
 from wamrt.aio import wait_first
@@ -36,7 +39,30 @@ def demo_config(port: int, can_port: int) -> Config:
     )
 
 
-async def run_demo(duration: float = 3.0) -> int:
+ALPHA = 0.1  # reward weight per metre of tool path (DESIGN.md §4, eq. 5)
+
+
+def nominal_pass(out_dir: Path) -> str:
+    """The paper's nominal straight line in the MuJoCo scene: what it knocks, its reward, a top view."""
+    from wamrt.backends.emulator.mujoco_model import single_arm_scene
+    from wamrt.backends.emulator.mujoco_plant import MujocoScene
+    from wamrt.backends.emulator.render import top_view
+    from wamrt.backends.emulator.task_pass import run_pass
+
+    scene = MujocoScene(single_arm_scene())
+    start = scene.bottle_positions()
+    r = run_pass(scene)
+    reward = -ALPHA * r.path_length - len(r.knocked)  # eq. 5
+    plot = top_view(r.tool_path, r.bottles, start, r.knocked, out_dir / "nominal_pass.png",
+                    title=f"nominal line: B = {len(r.knocked)}, R = {reward:.3f}")  # fmt: skip
+    return (
+        f"  nominal straight line A1 -> B1 in MuJoCo: bottles knocked B = {len(r.knocked)}"
+        f" ({', '.join(r.knocked) or 'none'}), path {r.path_length:.3f} m, reward R = {reward:.3f}\n"
+        f"  top view written to {plot}"
+    )
+
+
+async def run_demo(duration: float = 3.0, out_dir: str = "wamrt-demo") -> int:
     can_port = free_loopback_port()
     cfg = demo_config(free_loopback_port(), can_port)
     runtime = Runtime(cfg)
@@ -75,12 +101,12 @@ async def run_demo(duration: float = 3.0) -> int:
     print(f"  pendant Shift+Activate -> {reply.msg.mode if reply.msg else reply.error}")
     if modes:
         why = f" ({last.last_error})" if last.last_error else ""
-        print(
-            f"  safety module: {' -> '.join(modes)}{why}: nothing polls positions until the WAM driver exists"
-        )
+        print(f"  safety module: {' -> '.join(modes)}{why}")
+        print("  (no WAM driver polls positions yet: the module idles the arm, as a real one would)")
     print(
         f"  monitored {sum(counts.values())} messages in {duration:.1f} s: "
         + ", ".join(f"{k} x{v}" for k, v in sorted(counts.items()))
     )
     print(f"  graceful stop in {(time.monotonic() - t_stop) * 1e3:.1f} ms, exit code {code}")
+    print(nominal_pass(Path(out_dir)))
     return code
