@@ -1,7 +1,5 @@
 """``python -m wamrt`` is the ``wamrt`` command."""
 
-import sys
+from wamrt.cli import entry
 
-from wamrt.cli import main
-
-sys.exit(main())
+entry()

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import logging
 import os
 import sys
 import traceback
@@ -369,6 +370,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
 
 
+def entry() -> None:
+    """The console script: :func:`main`, then exit without interpreter finalization.
+
+    Everything wamrt opened is closed by then (zenoh sessions, CAN buses, files flushed). Finalizing the
+    interpreter would still race zenoh's native threads, which drop Python objects late and abort the
+    process ("FATAL: exception not rethrown") when Python has begun to shut down; a clean exit code
+    matters (systemd, scripts), so the process ends here.
+    """
+    try:
+        code = main()
+    except BrokenPipeError:
+        code = 0
+    with contextlib.suppress(Exception):
+        sys.stdout.flush()
+    with contextlib.suppress(Exception):
+        sys.stderr.flush()
+    logging.shutdown()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    with contextlib.suppress(BrokenPipeError):
-        sys.exit(main())
+    entry()
