@@ -48,10 +48,7 @@ def format_frame(msg: can.Message) -> bytes | None:
     """The ``< frame ... >`` line for *msg*, or None for what the line cannot carry (error, remote, FD)."""
     if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:
         return None
-    if msg.is_extended_id:
-        ident = f"{msg.arbitration_id & 0x1FFFFFFF:08X}"
-    else:
-        ident = f"{msg.arbitration_id & 0x7FF:03X}"
+    ident = f"{msg.arbitration_id & 0x1FFFFFFF:08X}" if msg.is_extended_id else f"{msg.arbitration_id & 0x7FF:03X}"
     secs, usecs = divmod(round(msg.timestamp * 1_000_000), 1_000_000)
     return f"< frame {ident} {secs}.{usecs:06d} {msg.data.hex().upper()} >".encode("ascii")
 

@@ -1,0 +1,157 @@
+"""The host's view of the pucks on one CAN bus (the driver side of the emulator's nodes).
+
+:class:`PuckBus` owns a python-can bus and buffers received frames per CAN ID, as libbarrett's bus
+manager does (puck-protocol.md §3.6), dropping the safety module's 0x540 broadcasts. It is used by one
+thread at a time (start-up, then the control loop): reads pump the bus in the calling thread, so a reply
+is seen without a thread hand-off. :class:`RemotePuck` knows a puck's ROLE, VERS and STAT and so which
+property table (the codec's, shared with the emulator) turns a property name into its ID.
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+from dataclasses import dataclass
+
+import can
+
+from wamrt.drivers.puck import frames
+from wamrt.drivers.puck.ids import Group, host_to, host_to_group, reply_id
+from wamrt.drivers.puck.properties import PropertyTable, PuckType, Stat, puck_type, table
+from wamrt.errors import WamrtError
+
+SM_BROADCAST = 0x540
+DEFAULT_TIMEOUT = 0.05
+
+
+class PuckError(WamrtError):
+    """A puck did not answer, or answered what it should not have."""
+
+
+@dataclass
+class RemotePuck:
+    """What the host knows of one node: its ID, ROLE, VERS, STAT, and hence its property table."""
+
+    node_id: int
+    role: int = 0
+    vers: int = 0
+    stat: int = Stat.RESET
+
+    @property
+    def table(self) -> PropertyTable:
+        try:
+            return table(puck_type(self.role, self.stat), self.vers)
+        except ValueError:
+            return table(PuckType.UNKNOWN)
+
+    def pid(self, name: str) -> int:
+        return self.table.id(name)
+
+
+class PuckBus:
+    """Frames to and from the pucks on one python-can bus, buffered by CAN ID."""
+
+    def __init__(self, bus: can.BusABC, name: str = "wam") -> None:
+        self.bus = bus
+        self.name = name
+        self.buffers: dict[int, collections.deque[bytes]] = collections.defaultdict(
+            lambda: collections.deque(maxlen=64)
+        )
+        self.received = 0
+        self.sent = 0
+        self.send_errors = 0
+
+    # -- raw frames ------------------------------------------------------------------------------
+    def send(self, can_id: int, data: bytes) -> bool:
+        try:
+            self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+        except can.CanError:
+            self.send_errors += 1
+            return False
+        self.sent += 1
+        return True
+
+    def pump(self, timeout: float) -> bool:
+        """Receive one frame (waiting at most *timeout* s) into its buffer; False when none came."""
+        try:
+            msg = self.bus.recv(timeout)
+        except can.CanError as err:
+            raise PuckError(f"{self.name}: CAN receive failed: {err}") from err
+        if msg is None:
+            return False
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.arbitration_id == SM_BROADCAST:
+            return True
+        self.received += 1
+        self.buffers[msg.arbitration_id].append(bytes(msg.data))
+        return True
+
+    def read(self, can_id: int, timeout: float) -> bytes | None:
+        """The next frame with *can_id* within *timeout* s (other frames are buffered), else None."""
+        buf = self.buffers[can_id]
+        deadline = time.monotonic() + timeout
+        while not buf:
+            left = deadline - time.monotonic()
+            if not self.pump(max(left, 0.0)) and left <= 0:
+                return None
+        return buf.popleft()
+
+    def read_until(self, ids: set[int], deadline: float) -> dict[int, bytes]:
+        """Frames for every ID in *ids* that arrive before the monotonic *deadline*."""
+        got: dict[int, bytes] = {}
+        pending = set(ids)
+        while True:
+            for i in list(pending):
+                if self.buffers[i]:
+                    got[i] = self.buffers[i].popleft()
+                    pending.discard(i)
+            if not pending:
+                return got
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return got
+            self.pump(left)
+
+    def drain(self) -> None:
+        while self.pump(0.0):
+            pass
+        self.buffers.clear()
+
+    # -- properties (§3) ----------------------------------------------------------------------------
+    def get(self, puck: RemotePuck, name: str, timeout: float = DEFAULT_TIMEOUT) -> int:
+        """GET a property; a missing or malformed reply raises :class:`PuckError` saying what was expected."""
+        pid = puck.pid(name)
+        self.send(host_to(puck.node_id), frames.encode_get(pid))
+        data = self.read(reply_id(puck.node_id), timeout)
+        if data is None:
+            raise PuckError(f"{self.name}: puck {puck.node_id} did not answer GET {name} within {timeout * 1e3:.0f} ms")
+        try:
+            prop, value = frames.decode_reply(data)
+        except frames.FrameError as err:
+            raise PuckError(
+                f"{self.name}: puck {puck.node_id}: bad reply to GET {name} ({data.hex()}): {err}"
+            ) from None
+        if prop != pid:
+            raise PuckError(f"{self.name}: puck {puck.node_id}: reply for property {prop}, expected {name} ({pid})")
+        return value
+
+    def set(self, puck: RemotePuck, name: str, value: int) -> None:
+        self.send(host_to(puck.node_id), frames.encode_set(puck.pid(name), value))
+
+    def set_blocking(self, puck: RemotePuck, name: str, value: int) -> None:
+        """libbarrett's blocking SET: the SET, then a GET of STAT whose reply shows it was processed."""
+        self.set(puck, name, value)
+        self.get(puck, "STAT")
+
+    def set_group(self, group: int, pid: int, value: int) -> None:
+        self.send(host_to_group(group), frames.encode_set(pid, value))
+
+    # -- the cycle (§5, §8, §11) ------------------------------------------------------------------
+    def request_positions(self, pid: int) -> bool:
+        return self.send(host_to_group(Group.WAM), frames.encode_get(pid))
+
+    @staticmethod
+    def position_id(node: int) -> int:
+        return reply_id(node, Group.MOTOR_POSITION)
+
+    def send_torques(self, group: int, values: list[int], pid: int) -> bool:
+        return self.send(host_to_group(group), frames.encode_torques(values, pid))

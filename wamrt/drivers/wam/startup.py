@@ -1,0 +1,244 @@
+"""libbarrett's start-up sequence (puck-protocol.md §10), step by step, from the host's side.
+
+Each step is a function over a :class:`~wamrt.drivers.wam.puckbus.PuckBus`; :func:`start_up` runs them
+in order. Every failure says what was expected and what came. ``report`` receives the operator-facing
+messages (waiting for Shift-idle, ...) so the driver can put them in its log and on ``…/safety``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from wamrt.drivers.puck.ids import SAFETY_ID, Group
+from wamrt.drivers.puck.properties import ROLE_ABSOLUTE_ENCODER, ROLE_MASK, PuckType, Role, SafetyMode, Stat
+from wamrt.drivers.puck.units import Model, Transforms, dof, velocity_to_q412
+from wamrt.drivers.wam.puckbus import PuckBus, PuckError, RemotePuck
+from wamrt.drivers.wam_params import arm_params
+
+log = logging.getLogger("wamrt.wam")
+
+Report = Callable[[str], None]
+DEFAULT_IPNM = 2700  # libbarrett's Puck::DEFAULT_IPNM, for the safety module's torque limits (§9.2)
+IFAULT_COUNT = 5  # libbarrett's VELOCITY_FAULT_HISTORY_BUFFER_SIZE (§9.4)
+
+
+class StartupError(PuckError):
+    """The arm is not what start-up expected (missing pucks, mixed firmware, no Shift-idle, ...)."""
+
+
+@dataclass
+class StartupConfig:
+    enumerate_window_s: float = 0.001  # libbarrett: GET STAT, sleep 1 ms, one non-blocking read
+    wake_gap_s: float = 0.010  # between wakes: the transceiver drops off the bus while a puck reboots
+    wake_settle_s: float = 1.0  # after the last wake
+    idle_timeout_s: float = 300.0  # how long to wait for the operator's Shift-idle
+    idle_poll_s: float = 0.25
+    velocity_fault_mps: float | None = None  # VL2 (VL1 = 0.9·VL2); None keeps the module's value
+    torque_fault_nm: float | None = None  # TL2 (TL1 = 0.9·TL2), at the motor, with IPNM 2700
+    home: list[float] | None = None  # the joint angles the arm rests at when powered up (default home)
+    zeroangle: list[float] | None = None  # optional absolute-encoder correction (§10 step 8)
+
+
+@dataclass
+class ArmInfo:
+    """What start-up found: the model, the pucks and their units, the transforms."""
+
+    model: Model
+    pucks: dict[int, RemotePuck]
+    safety: RemotePuck
+    cts: np.ndarray
+    ipnm: np.ndarray
+    transforms: Transforms
+    p_id: int
+    t_id: int
+    home: np.ndarray
+    zeroed_now: bool = False
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def dof(self) -> int:
+        return len(self.pucks)
+
+
+def enumerate_nodes(pb: PuckBus, window: float = 0.001) -> dict[int, RemotePuck]:
+    """§10 step 2: GET STAT to IDs 1..31, 1 ms each, then ROLE, VERS, STAT of every responder."""
+    present = []
+    for node in range(1, 32):
+        pb.send(node, bytes([5]))
+        time.sleep(window)
+        if pb.read(0x406 | node << 5, timeout=0.0) is not None:
+            present.append(node)
+    pb.drain()  # a late reply must not be taken for the next one
+    found = {}
+    for node in present:
+        p = RemotePuck(node)  # the unknown table: VERS, ROLE, STAT have the same IDs everywhere
+        p.role = pb.get(p, "ROLE")
+        p.vers = pb.get(p, "VERS")
+        p.stat = pb.get(p, "STAT")
+        if p.stat not in (Stat.RESET, Stat.READY):
+            raise StartupError(f"node {node}: STAT {p.stat}, expected 0 (reset) or 2 (ready)")
+        found[node] = p
+    return found
+
+
+def arm_pucks(found: dict[int, RemotePuck]) -> tuple[dict[int, RemotePuck], RemotePuck]:
+    """The arm's pucks (4-DOF: 1-4; 7-DOF: 1-7) and the safety module, or a clear error."""
+    if SAFETY_ID not in found:
+        raise StartupError(f"no safety module (node 10) answered; nodes found: {sorted(found) or 'none'}")
+    ids = [n for n in range(1, 8) if n in found]
+    if ids == list(range(1, 8)):
+        n = 7
+    elif ids == list(range(1, 5)):
+        n = 4
+    else:
+        raise StartupError(f"expected arm pucks 1-4 (4-DOF) or 1-7 (7-DOF), found {ids or 'none'}")
+    for i in range(1, n + 1):
+        if found[i].role & ROLE_MASK != Role.TATER:
+            raise StartupError(f"puck {i}: ROLE {found[i].role:#06x} is not a WAM motor puck")
+    if found[SAFETY_ID].role & ROLE_MASK != Role.SAFETY:
+        raise StartupError(f"node 10: ROLE {found[SAFETY_ID].role:#06x} is not a safety module")
+    return {i: found[i] for i in range(1, n + 1)}, found[SAFETY_ID]
+
+
+def restore_safety_limits(pb: PuckBus, sm: RemotePuck) -> None:
+    """§10 step 3: for VL1, VL2, TL1, TL2: SET DEF = prop, blocking SET LOAD = prop."""
+    for name in ("VL1", "VL2", "TL1", "TL2"):
+        pid = sm.pid(name)
+        pb.set(sm, "DEF", pid)
+        pb.set_blocking(sm, "LOAD", pid)
+
+
+def safety_mode(pb: PuckBus, sm: RemotePuck) -> SafetyMode:
+    value = pb.get(sm, "MODE")
+    try:
+        return SafetyMode(value)
+    except ValueError:
+        raise StartupError(f"safety module MODE {value}: expected 0 (E-stop), 1 (idle) or 2 (active)") from None
+
+
+def wait_for_idle(pb: PuckBus, sm: RemotePuck, cfg: StartupConfig, report: Report) -> None:
+    """§10 step 4: poll the safety module every 0.25 s until the operator has Shift-idled it."""
+    deadline = time.monotonic() + cfg.idle_timeout_s
+    told = False
+    while (mode := safety_mode(pb, sm)) != SafetyMode.IDLE:
+        if not told:
+            what = "release the E-stop, then " if mode == SafetyMode.ESTOP else ""
+            report(f"waiting for the operator: {what}press Shift+Idle on the pendant (safety module {mode.name})")
+            told = True
+        if time.monotonic() > deadline:
+            raise StartupError(f"no Shift-idle within {cfg.idle_timeout_s:.0f} s (safety module {mode.name})")
+        time.sleep(cfg.idle_poll_s)
+
+
+def wake(pb: PuckBus, pucks: dict[int, RemotePuck], cfg: StartupConfig) -> None:
+    """§10 step 5: SET STAT=2 to the pucks in STAT 0, 10 ms apart, settle, verify STAT 2, re-read VERS."""
+    asleep = [p for p in pucks.values() if p.stat == Stat.RESET]
+    for p in asleep:
+        pb.set(p, "STAT", Stat.READY)
+        time.sleep(cfg.wake_gap_s)
+    if asleep:
+        time.sleep(cfg.wake_settle_s)
+    for p in asleep:
+        stat = pb.get(p, "STAT", timeout=0.05)
+        if stat != Stat.READY:
+            raise StartupError(f"puck {p.node_id}: STAT {stat} after the wake, expected 2 (ready)")
+        p.stat = stat
+        p.vers = pb.get(p, "VERS")  # now the main firmware's table
+        p.stat = pb.get(p, "STAT")
+
+
+def detect_model(pb: PuckBus, pucks: dict[int, RemotePuck]) -> Model:
+    """§10 step 6: 4-DOF, or 7-DOF with wrist (puck 7 POLES 6) or gimbals (POLES 8)."""
+    if len(pucks) == 4:
+        return "wam4"
+    poles = pb.get(pucks[7], "POLES")
+    if poles == 6:
+        return "wam7w"
+    if poles == 8:
+        return "wam7g"
+    raise StartupError(f"puck 7: POLES {poles}, expected 6 (wrist) or 8 (gimbals)")
+
+
+def read_units(pb: PuckBus, pucks: dict[int, RemotePuck]) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """§10 step 7: CTS and IPNM per puck; P and T must have one ID on every puck (mixed firmware)."""
+    cts = np.array([pb.get(p, "CTS") for p in pucks.values()], dtype=float)
+    ipnm = np.array([pb.get(p, "IPNM") for p in pucks.values()], dtype=float)
+    p_ids = {p.pid("P") for p in pucks.values()}
+    t_ids = {p.pid("T") for p in pucks.values()}
+    if len(p_ids) != 1 or len(t_ids) != 1:
+        versions = {p.node_id: p.vers for p in pucks.values()}
+        raise StartupError(f"mixed puck firmware: P IDs {sorted(p_ids)}, T IDs {sorted(t_ids)} (VERS {versions})")
+    if np.any(cts <= 0) or np.any(ipnm <= 0):
+        raise StartupError(f"implausible units: CTS {cts.tolist()}, IPNM {ipnm.tolist()}")
+    return cts, ipnm, p_ids.pop(), t_ids.pop()
+
+
+def zero(pb: PuckBus, info: ArmInfo, cfg: StartupConfig) -> bool:
+    """§10 step 8: define the position from home (with the zeroangle/MECH correction); SM ZERO = 1.
+
+    Returns False when the safety module says the arm is zeroed already.
+    """
+    sm = info.safety
+    if pb.get(sm, "ZERO") == 1:
+        return False
+    t = info.transforms
+    jp = info.home.copy()
+    if cfg.zeroangle is not None:
+        zeroangle = np.asarray(cfg.zeroangle, dtype=float)
+        mech = np.array([pb.get(p, "MECH") for p in info.pucks.values()], dtype=float)
+        err = (t.j2mp @ info.home + zeroangle) - mech * 2 * np.pi / info.cts
+        err = (err + np.pi) % (2 * np.pi) - np.pi  # wrapped to [-π, π]
+        usable = (
+            np.array([p.vers >= 118 and bool(p.role & ROLE_ABSOLUTE_ENCODER) for p in info.pucks.values()])
+            & (zeroangle >= 0)
+            & (zeroangle <= 2 * np.pi)
+        )
+        jp = info.home - t.m2jp @ np.where(usable, err, 0.0)
+    pb.set(sm, "IFAULT", IFAULT_COUNT)
+    for p, counts in zip(info.pucks.values(), t.joint_to_counts(jp), strict=True):
+        pb.set(p, "P", int(counts))
+    pb.set(sm, "ZERO", 1)
+    if pb.get(sm, "ZERO") != 1:
+        raise StartupError("safety module ZERO did not become 1 after defining the position")
+    return True
+
+
+def set_limits(pb: PuckBus, sm: RemotePuck, cfg: StartupConfig) -> None:
+    """Velocity and torque limits from the config (libbarrett's setVelocityLimit / setTorqueLimit)."""
+    if cfg.velocity_fault_mps is not None:
+        pb.set(sm, "VL2", velocity_to_q412(cfg.velocity_fault_mps))
+        pb.set_blocking(sm, "VL1", velocity_to_q412(0.9 * cfg.velocity_fault_mps))
+    if cfg.torque_fault_nm is not None:
+        pb.set(sm, "TL2", math.floor(cfg.torque_fault_nm * DEFAULT_IPNM))
+        pb.set_blocking(sm, "TL1", math.floor(0.9 * cfg.torque_fault_nm * DEFAULT_IPNM))
+
+
+def start_up(pb: PuckBus, cfg: StartupConfig | None = None, report: Report | None = None) -> ArmInfo:
+    """Steps 2-10 of §10; the control loop (step 11) starts afterwards and waits for Shift-activate."""
+    cfg = cfg or StartupConfig()
+    say = report or (lambda text: log.info("%s", text))
+    pb.drain()
+    found = enumerate_nodes(pb, cfg.enumerate_window_s)
+    pucks, sm = arm_pucks(found)
+    if sm.table.kind is not PuckType.SAFETY:
+        raise StartupError(f"safety module STAT {sm.stat}: expected 2 (ready)")
+    say(f"found {len(pucks)} arm pucks (VERS {sorted({p.vers for p in pucks.values()})}) and the safety module")
+    restore_safety_limits(pb, sm)
+    wait_for_idle(pb, sm, cfg, say)
+    wake(pb, pucks, cfg)
+    model = detect_model(pb, pucks)
+    cts, ipnm, p_id, t_id = read_units(pb, pucks)
+    pb.set_group(Group.WAM, pucks[1].pid("MODE"), 0)  # all arm pucks idle until the module activates them
+    home = np.asarray(cfg.home if cfg.home is not None else arm_params(model).home, dtype=float)[: dof(model)]
+    info = ArmInfo(model, pucks, sm, cts, ipnm, Transforms.for_arm(model, cts, ipnm), p_id, t_id, home)
+    info.zeroed_now = zero(pb, info, cfg)
+    set_limits(pb, sm, cfg)
+    pb.set(sm, "IFAULT", IFAULT_COUNT)  # §10 step 10
+    say(f"{model} ready ({'zeroed at home' if info.zeroed_now else 'already zeroed'}); press Shift+Activate")
+    return info
