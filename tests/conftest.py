@@ -12,8 +12,13 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from wamrt.session import free_loopback_port as free_port
+
+# Property tests explore the same examples on every run: CI results do not depend on the seed of the day.
+settings.register_profile("wamrt", derandomize=True, deadline=None)
+settings.load_profile("wamrt")
 
 TESTS = Path(__file__).parent
 sys.path.insert(0, str(TESTS))  # the test node kinds: helpers.nodes:Echo etc.

@@ -86,8 +86,7 @@ def test_sigint_also_stops_cleanly(start_daemon) -> None:
 
 
 STALLING = (
-    '[[nodes]]\nname = "arm"\nkind = "helpers.nodes:Recorder"\nstall_timeout_s = 0.5\n'
-    "options = { stall = true }\n"
+    '[[nodes]]\nname = "arm"\nkind = "helpers.nodes:Recorder"\nstall_timeout_s = 0.5\noptions = { stall = true }\n'
 )
 
 

@@ -13,9 +13,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze is not installed")
 def test_units_verify_without_any_output() -> None:
-    r = subprocess.run(
-        ["bash", str(REPO / ".ci" / "verify-units")], capture_output=True, text=True, timeout=120
-    )
+    r = subprocess.run(["bash", str(REPO / ".ci" / "verify-units")], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
 
 

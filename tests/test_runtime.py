@@ -128,9 +128,7 @@ async def test_states_are_published_and_queryable(running) -> None:
 
 
 async def test_liveliness_token_goes_with_a_failed_node(running) -> None:
-    cfg = config(
-        node("flaky", critical=False, restart=RestartPolicy(policy="never"), fail_after=3), node("b")
-    )
+    cfg = config(node("flaky", critical=False, restart=RestartPolicy(policy="never"), fail_after=3), node("b"))
     rt = await running(cfg)
     async with await Bus.open(tool_config(cfg.zenoh)) as bus:
         await wait_until(lambda: rt.supervisors[0].phase == "failed")

@@ -410,9 +410,7 @@ class Bus:
         express: bool | None = None,
         congestion_control: zenoh.CongestionControl = zenoh.CongestionControl.DROP,
     ) -> Publisher[M]:
-        pub = Publisher(
-            self, key, msg_type, priority=priority, express=express, congestion_control=congestion_control
-        )
+        pub = Publisher(self, key, msg_type, priority=priority, express=express, congestion_control=congestion_control)
         self._closables.append(pub)
         return pub
 
@@ -430,9 +428,7 @@ class Bus:
             self._subs.append(sub)
         return sub
 
-    def on(
-        self, key: str, spec: type[M] | types.UnionType | None, fn: Callable[[Received[M]], None]
-    ) -> Handler[M]:
+    def on(self, key: str, spec: type[M] | types.UnionType | None, fn: Callable[[Received[M]], None]) -> Handler[M]:
         """Call *fn* with every decoded message on *key*, on zenoh's thread (see :class:`Handler`)."""
         h: Handler[M] = Handler(self, key, spec, fn)
         self._closables.append(h)

@@ -102,9 +102,7 @@ def cmd_nodes(args: argparse.Namespace) -> int:
         alive = {t.rsplit("/", 1)[-1] for t in tokens}
         names = sorted(alive | set(states))
         if args.json:
-            rows = [
-                {"node": n, "alive": n in alive, "state": msgspec.to_builtins(states.get(n))} for n in names
-            ]
+            rows = [{"node": n, "alive": n in alive, "state": msgspec.to_builtins(states.get(n))} for n in names]
             print(msgspec.json.encode(rows).decode())
             return 0
         if not names:
@@ -186,9 +184,7 @@ def emulate_config(cfg: Config, args: argparse.Namespace) -> Config:
             options |= {"scene": "dual", "scene_arm": i + 1}
         if args.viewer and i == 0:
             options["viewer"] = True
-        nodes.append(
-            NodeConfig(name=f"emulator-{arm.name}", kind="emulator", backend=args.plant, options=options)
-        )
+        nodes.append(NodeConfig(name=f"emulator-{arm.name}", kind="emulator", backend=args.plant, options=options))
     listen = args.listen or ["tcp/127.0.0.1:7448"]
     connect = [e for e in (args.connect or tool_endpoints(cfg.zenoh)) if e not in listen]  # not itself
     zenoh_cfg = msgspec.structs.replace(cfg.zenoh, mode="peer", listen=listen, connect=connect)
@@ -197,9 +193,7 @@ def emulate_config(cfg: Config, args: argparse.Namespace) -> Config:
 
 def cmd_emulate(args: argparse.Namespace) -> int:
     if args.viewer and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise WamrtError(
-            "--viewer needs a display (DISPLAY/WAYLAND_DISPLAY unset); try `wamrt sim pass --frames`"
-        )
+        raise WamrtError("--viewer needs a display (DISPLAY/WAYLAND_DISPLAY unset); try `wamrt sim pass --frames`")
     return _host(emulate_config(_config(args.config), args), args.verbose)
 
 
@@ -213,9 +207,7 @@ def cmd_pendant(args: argparse.Namespace) -> int:
     async def main() -> int:
         async with await Bus.open(zcfg, "a zenoh session to the emulator") as bus:  # type: ignore[arg-type]
             key = keys.arm(cfg.rig, arm, "pendant")
-            replies = await bus.get(
-                key, SafetyStatus, payload=PendantCommand(action=args.action), timeout=2.0
-            )
+            replies = await bus.get(key, SafetyStatus, payload=PendantCommand(action=args.action), timeout=2.0)
         if not replies:
             raise WamrtError(f"no emulated arm {arm!r} answered on {key} (is `wamrt emulate` running?)")
         (r,) = replies[:1]
@@ -265,9 +257,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="wamrt", description="Runtime for Barrett WAM arms that learn from people."
-    )
+    p = argparse.ArgumentParser(prog="wamrt", description="Runtime for Barrett WAM arms that learn from people.")
     p.add_argument("--version", action="version", version=f"wamrt {__version__}")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logs and tracebacks")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")

@@ -87,9 +87,7 @@ def tool_endpoints(zc: ZenohConfig) -> list[str]:
     """Where a command-line tool reaches the daemon described by *zc*."""
     daemon = daemon_config(zc)
     mode = json.loads(daemon.get_json("mode"))
-    listen = [
-        _ANY_HOST.sub(r"\g<proto>/127.0.0.1\g<port>", e) for e in _endpoints(daemon, "listen/endpoints")
-    ]
+    listen = [_ANY_HOST.sub(r"\g<proto>/127.0.0.1\g<port>", e) for e in _endpoints(daemon, "listen/endpoints")]
     connect = _endpoints(daemon, "connect/endpoints")
     # A client-mode daemon reaches the network through its router; tools go to the same place.
     eps = connect if mode == "client" else listen + connect

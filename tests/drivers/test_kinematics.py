@@ -298,11 +298,16 @@ def test_ik_uses_closed_form_and_falls_back_to_dls() -> None:
 # --- gravity ------------------------------------------------------------------------------------------------
 
 
-def test_gravity_reference_values() -> None:
+def test_gravity_reference_values(monkeypatch: pytest.MonkeyPatch) -> None:
+    import wamrt.drivers.wam_params as wp
+
+    monkeypatch.setattr(wp, "TOOL_MASS", 0.0)  # the reference's values are for the bare arm (§7)
     tau = kin.gravity_torques(FORWARD)
     assert tau[1] == pytest.approx(-27.96, abs=0.01)
     assert tau[3] == pytest.approx(-5.06, abs=0.01)
     assert tau[0] == pytest.approx(0.0, abs=1e-12)  # J1 axis vertical: gravity has no moment about it
+    monkeypatch.undo()
+    assert kin.gravity_torques(FORWARD)[1] < tau[1] - 4.0  # the 0.6 kg tool, 0.96 m out: ~5.6 N·m more on J2
 
 
 @pytest.mark.parametrize("model", MODELS)

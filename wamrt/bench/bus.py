@@ -422,11 +422,7 @@ def run(count: int, seconds: float, rounds: int) -> dict[str, Any]:
             for kind, rate in (("max", None), ("paced", TARGET_RATE)):
                 for mode in MODES:
                     gc.collect()
-                    res = (
-                        sync[mode].flood(seconds, rate)
-                        if mode in sync
-                        else runner.run(wam.flood(seconds, rate))
-                    )
+                    res = sync[mode].flood(seconds, rate) if mode in sync else runner.run(wam.flood(seconds, rate))
                     thr[kind][mode] = res
                     _say(
                         f"  flood {kind:<5}  {LABELS[mode]:<9}  sent {res['sent']:>9,}  delivered"
@@ -441,8 +437,7 @@ def run(count: int, seconds: float, rounds: int) -> dict[str, Any]:
                 runner.run(wam.bus.close())
 
     latency = {
-        m: {**_median_figures(lat[m]), "lost": lost[m], "samples_per_round": count, "rounds": lat[m]}
-        for m in MODES
+        m: {**_median_figures(lat[m]), "lost": lost[m], "samples_per_round": count, "rounds": lat[m]} for m in MODES
     }
     added = latency["wamrt"]["p50"] - latency["raw"]["p50"]
     added_cb = latency["callback"]["p50"] - latency["raw"]["p50"]
@@ -510,8 +505,7 @@ def report(doc: dict[str, Any]) -> str:
         r = lat[m]
         per = " ".join(f"{x['p50']:.0f}" for x in r["rounds"])
         lines.append(
-            f"  {LABELS[m]:<10} {r['p50']:8.1f} {r['p90']:8.1f} {r['p99']:8.1f} {r['max']:8.0f}"
-            f" {r['lost']:>5}   {per}"
+            f"  {LABELS[m]:<10} {r['p50']:8.1f} {r['p90']:8.1f} {r['p99']:8.1f} {r['max']:8.0f} {r['lost']:>5}   {per}"
         )
     spread = doc["added_p50_us_per_round"]
     lines += [
@@ -525,8 +519,7 @@ def report(doc: dict[str, Any]) -> str:
         "",
         f"throughput: {p['flood_seconds']:g} s per run, CongestionControl.BLOCK, echo buffer"
         f" {p['echo_flood_maxsize']}; recv msg/s = first -> last arrival in the echo",
-        f"  {'':<22} {'sent':>10} {'sent/s':>10} {'delivered':>10} {'lost':>8} {'buf drop':>8}"
-        f" {'recv msg/s':>11}",
+        f"  {'':<22} {'sent':>10} {'sent/s':>10} {'delivered':>10} {'lost':>8} {'buf drop':>8} {'recv msg/s':>11}",
     ]
     for kind, title in (("max", "flat out"), ("paced", f"at {p['paced_rate']:,.0f}/s")):
         for m in MODES:
@@ -545,9 +538,7 @@ def report(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def main(
-    count: int = 5000, seconds: float = 3.0, out: str = "bench/results/bus.json", rounds: int = 5
-) -> int:
+def main(count: int = 5000, seconds: float = 3.0, out: str = "bench/results/bus.json", rounds: int = 5) -> int:
     """Run the benchmark, print the figures and write the JSON to *out*; 0 when it ran, targets met or not."""
     if count < 1 or seconds <= 0 or rounds < 1:
         raise WamrtError("bench bus needs count >= 1, seconds > 0 and rounds >= 1")

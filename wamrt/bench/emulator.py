@@ -190,9 +190,7 @@ def run(count: int, seconds: float) -> dict[str, Any]:
 def main(count: int = 5000, seconds: float = 3.0, out: str = "bench/results/emulator.json") -> int:
     if count < 1 or seconds <= 0:
         raise WamrtError("bench emulator needs count >= 1 and seconds > 0")
-    print(
-        "wamrt bench emulator: GET→reply latency and complete 7-DOF cycles, in-process and across processes"
-    )
+    print("wamrt bench emulator: GET→reply latency and complete 7-DOF cycles, in-process and across processes")
     doc = run(count, seconds)
     t = doc["targets"]
     print(

@@ -139,7 +139,8 @@ def within_limits(q: ArrayLike, model: Model = "wam7w") -> BoolArray:
 
 def _in_limits(q: ArrayLike, par: ArmParams) -> BoolArray:
     q = _joints(q, par.n)
-    return np.asarray(np.all((q >= par.lower) & (q <= par.upper), axis=-1))
+    eps = 1e-9  # a solution exactly at a limit must not fail on rounding
+    return np.asarray(np.all((q >= par.lower - eps) & (q <= par.upper + eps), axis=-1))
 
 
 def _wrap(x: Array) -> Array:

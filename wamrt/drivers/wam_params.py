@@ -55,9 +55,15 @@ ARMATURE = np.array([0.205, 0.189, 0.067, 0.038, 0.0028, 0.0028, 0.0003])
 # Modest joint damping [N·m·s] and Coulomb friction [N·m] of the cable drives (unpublished: chosen small).
 DAMPING = np.array([0.5, 0.5, 0.25, 0.25, 0.02, 0.02, 0.005])
 FRICTION = np.array([0.3, 0.3, 0.15, 0.15, 0.02, 0.02, 0.005])
-# Joint torque limits of the actuators [N·m]: libbarrett's control_signal_limit, J2 raised to 30 because
+# Joint torque limits of the actuators [N·m]: libbarrett's control_signal_limit, J2 raised to 40 because
 # gravity on the task lines reaches ~26 N·m (§2.5, §7).
-TORQUE_LIMIT = np.array([25.0, 30.0, 15.0, 15.0, 5.0, 5.0, 5.0])
+TORQUE_LIMIT = np.array([25.0, 40.0, 15.0, 15.0, 5.0, 5.0, 5.0])
+# The tool on the tool plate (the paper's WAM carries one; without any load the bare wrist's J5-J7 inertia
+# is so small that libbarrett's wrist gains oscillate under the 2 ms loop's delay): mass [kg], COM in
+# frame 7, inertia about its COM (a 0.1 m stub, like a small gripper). Part of link 7 for every 7-DOF model.
+TOOL_MASS = 0.6
+TOOL_COM = np.array([0.0, 0.0, 0.05])
+TOOL_INERTIA = np.array([0.0015, 0.0015, 0.0008, 0.0, 0.0, 0.0])
 HOME = np.array([0.0, -2.0, 0.0, 3.13, 0.0, 0.0, 0.0])  # libbarrett zerocal home (§2.6)
 HOME_7G = np.array([0.0, -2.0, 0.0, 3.13, 0.0, 1.57, 0.0])
 
@@ -85,6 +91,24 @@ class ArmParams:
         return len(self.mass)
 
 
+def _tensor(i6: np.ndarray) -> np.ndarray:
+    xx, yy, zz, xy, xz, yz = i6
+    return np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
+
+
+def combine(m1: float, c1: np.ndarray, i1: np.ndarray, m2: float, c2: np.ndarray, i2: np.ndarray):
+    """Two rigid bodies in one frame as one: mass, COM, inertia about the new COM (parallel axes)."""
+    m = m1 + m2
+    c = (m1 * c1 + m2 * c2) / m
+
+    def shifted(mk: float, ck: np.ndarray, ik: np.ndarray) -> np.ndarray:
+        d = ck - c
+        return _tensor(ik) + mk * (d @ d * np.eye(3) - np.outer(d, d))
+
+    t = shifted(m1, c1, i1) + shifted(m2, c2, i2)
+    return m, c, np.array([t[0, 0], t[1, 1], t[2, 2], t[0, 1], t[0, 2], t[1, 2]])
+
+
 def arm_params(model: Model = "wam7w") -> ArmParams:
     n = dof(model)
     dh = _DH_7W.copy()
@@ -97,6 +121,8 @@ def arm_params(model: Model = "wam7w") -> ArmParams:
     elif model == "wam7g":
         dh[4, 2], dh[6, 2] = 0.453, 0.0
         home = HOME_7G
+    if n == 7:
+        mass[6], com[6], inertia[6] = combine(mass[6], com[6], inertia[6], TOOL_MASS, TOOL_COM, TOOL_INERTIA)
     return ArmParams(
         model=model, dh=dh[:n], mass=mass[:n], com=com[:n], inertia=inertia[:n], lower=JOINT_LOWER[:n].copy(),
         upper=JOINT_UPPER[:n].copy(), armature=ARMATURE[:n].copy(), damping=DAMPING[:n].copy(),

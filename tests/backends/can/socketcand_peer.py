@@ -23,9 +23,7 @@ def main() -> int:
                 msg = bus.recv(10)
                 if msg is None:
                     return 1
-                bus.send(
-                    can.Message(arbitration_id=msg.arbitration_id + 1, is_extended_id=False, data=msg.data)
-                )
+                bus.send(can.Message(arbitration_id=msg.arbitration_id + 1, is_extended_id=False, data=msg.data))
             return 0
         answers = []
         for seq in range(count):

@@ -23,6 +23,9 @@ def rig() -> Iterator[Callable[..., tuple[EmulatedArm, ScriptedHost]]]:
         channel = f"wam-test-{next(_channels)}"
         arm_bus = can.Bus(interface="virtual", channel=channel)
         host_bus = can.Bus(interface="virtual", channel=channel)
+        # The scripted host is no real-time loop: a loaded machine may pause it for more than the module's
+        # 50 ms heartbeat, so these rigs allow 0.3 s unless a test says otherwise.
+        arm_kwargs.setdefault("heartbeat_timeout", 0.3)
         arm = EmulatedArm(**arm_kwargs)  # type: ignore[arg-type]
         link = BusLink(arm, arm_bus)
         opened.append((link, arm_bus, host_bus))

@@ -139,9 +139,7 @@ async def test_dual_arm_rig_two_buses_one_process() -> None:
     async def body(bus: Bus) -> None:
         for h in hosts:
             await asyncio.to_thread(start_up, ScriptedHost(h))
-        await bus.get(
-            keys.arm("emu", "2", "pendant"), SafetyStatus, payload=PendantCommand(action="activate")
-        )
+        await bus.get(keys.arm("emu", "2", "pendant"), SafetyStatus, payload=PendantCommand(action="activate"))
         modes = [await asyncio.to_thread(ScriptedHost(h).get, SM, MODE) for h in hosts]
         assert modes == [1, 2]  # each arm has its own safety module
 

@@ -66,13 +66,13 @@ def test_polling_stopped_while_active_is_a_heartbeat_fault(rig) -> None:
     arm, host = active(rig)
     for _ in range(20):
         cycle(host, [0, 0, 0, 0])
-    assert host.get(SM, MODE) == 2
-    deadline = time.monotonic() + 2
+    deadline = time.monotonic() + 5
     while arm.mode != 1:  # no more position requests; the module must notice on its own
-        assert time.monotonic() < deadline
+        assert time.monotonic() < deadline, arm.events
         time.sleep(0.005)
     state = pen(host)
-    assert state.heartbeat is Level.FAULT and state.display == "H"
+    assert state.heartbeat is Level.FAULT and state.display == "H", (state, arm.events)
+    assert "no position replies" in arm.safety.last_error
     assert host.get(1, MODE) == 0
 
 

@@ -25,7 +25,7 @@ HOLD_POSE = np.array([0.0, -1.0, 0.0, 2.0, 0.0, 0.5, 0.0])  # leaning back: ~16 
 def _link(plant) -> tuple[EmulatedArm, BusLink, can.BusABC, can.BusABC]:
     ch = f"mj-{next(_channels)}"
     arm_bus, host_bus = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
-    arm = EmulatedArm(plant.model, plant)
+    arm = EmulatedArm(plant.model, plant, heartbeat_timeout=0.3)  # the test thread is no real-time loop
     return arm, BusLink(arm, arm_bus), arm_bus, host_bus
 
 

@@ -22,9 +22,7 @@ def test_motor_175_table_matches_the_sheet() -> None:
 def test_widths_follow_the_unused_slot_rule() -> None:
     t = table(MOTOR, 175)
     wide = sorted(t.name(i) for i in t.wide)
-    assert wide == sorted(
-        ["P", "DP", "E", "OT", "CT", "M", "MECH", "CTS", "IOFF", "HALLH", "EN", "JP", "JOFST"]
-    )
+    assert wide == sorted(["P", "DP", "E", "OT", "CT", "M", "MECH", "CTS", "IOFF", "HALLH", "EN", "JP", "JOFST"])
     s = table(PuckType.SAFETY, 200)
     assert s.wide == {s.id("PEN")}  # 32-bit although 44 (SAFE) follows
 

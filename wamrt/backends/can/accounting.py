@@ -17,9 +17,7 @@ import can
 
 DEFAULT_BITRATE = 1_000_000
 
-STANDARD_OVERHEAD = (
-    47  # SOF, ID, RTR, IDE, r0, DLC, CRC, CRC delim, ACK, ACK delim, EOF (7), intermission (3)
-)
+STANDARD_OVERHEAD = 47  # SOF, ID, RTR, IDE, r0, DLC, CRC, CRC delim, ACK, ACK delim, EOF (7), intermission (3)
 EXTENDED_OVERHEAD = 67  # as above plus SRR, IDE and the 18-bit ID extension, with r1 in place of IDE
 _STANDARD_STUFFABLE = 34  # SOF through CRC, data excluded
 _EXTENDED_STUFFABLE = 54

@@ -184,9 +184,7 @@ class CanHub:
                 hold = bool(self._backlog) or (self._budget.busy(now) and due > now)
                 if hold and len(self._backlog) >= self.max_backlog:
                     self._load.record_drop()
-                    self._log.warning(
-                        f"backlog:{self.name}", f"CAN hub {self.name}: backlog full, frame dropped"
-                    )
+                    self._log.warning(f"backlog:{self.name}", f"CAN hub {self.name}: backlog full, frame dropped")
                     return False
                 self._budget.free_at = complete
                 if hold:
@@ -204,9 +202,7 @@ class CanHub:
         try:
             self.bind()
         except RuntimeError:
-            self._log.warning(
-                f"noloop:{self.name}", f"CAN hub {self.name}: no event loop, bit-budget limiter inactive"
-            )
+            self._log.warning(f"noloop:{self.name}", f"CAN hub {self.name}: no event loop, bit-budget limiter inactive")
             return False
         return True
 

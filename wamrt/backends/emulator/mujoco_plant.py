@@ -24,7 +24,7 @@ from wamrt.backends.emulator.plant import Array, Plant
 from wamrt.drivers.puck.units import j2mp
 from wamrt.drivers.wam_params import arm_params
 
-BRAKE_DAMPING = np.array([40.0, 40.0, 20.0, 20.0, 1.0, 1.0, 0.2])  # N·m·s while a motor is braked
+BRAKE_DAMPING = np.array([40.0, 40.0, 20.0, 20.0, 3.0, 3.0, 0.5])  # N·m·s while a motor is braked
 KNOCK_TILT = np.deg2rad(45.0)  # a bottle tilted past this is knocked (DESIGN.md §4)
 KNOCK_SHIFT = 0.05  # ... and so is one that left its spot by more than this [m]
 
@@ -77,10 +77,7 @@ class MujocoScene:
 
     def bottle_positions(self) -> dict[str, Array]:
         with self.lock:
-            return {
-                b.name: self.data.xpos[i].copy()
-                for b, i in zip(self.spec.bottles, self._bottles, strict=True)
-            }
+            return {b.name: self.data.xpos[i].copy() for b, i in zip(self.spec.bottles, self._bottles, strict=True)}
 
 
 class SharedScenes:
@@ -118,9 +115,7 @@ class MujocoArmPlant(Plant):
         self.model = model  # type: ignore[assignment]
         self.params = arm_params(self.model)
         m = scene.model
-        joints = [
-            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{name}/j{i + 1}") for i in range(self.params.n)
-        ]
+        joints = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{name}/j{i + 1}") for i in range(self.params.n)]
         self._qadr = np.array([m.jnt_qposadr[j] for j in joints])
         self._dadr = np.array([m.jnt_dofadr[j] for j in joints])
         self._act = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"{name}/a{i + 1}")

@@ -32,9 +32,7 @@ ERR_UNKNOWN_PROPERTY = 1
 ERR_READ_ONLY = 2
 ERR_MALFORMED = 3
 
-READ_ONLY = frozenset(
-    {"VERS", "ROLE", "SN", "ID", "MECH", "TEMP", "PTEMP", "VBUS", "VLOGIC", "ILOGIC", "PEN"}
-)
+READ_ONLY = frozenset({"VERS", "ROLE", "SN", "ID", "MECH", "TEMP", "PTEMP", "VBUS", "VLOGIC", "ILOGIC", "PEN"})
 
 
 class EmulatedNode:
@@ -42,9 +40,7 @@ class EmulatedNode:
 
     kind: PuckType = PuckType.MOTOR
 
-    def __init__(
-        self, arm: EmulatedArm, node_id: int, vers: int, role: int, defaults: dict[str, int]
-    ) -> None:
+    def __init__(self, arm: EmulatedArm, node_id: int, vers: int, role: int, defaults: dict[str, int]) -> None:
         self.arm = arm
         self.node_id = node_id
         self.vers = vers
@@ -108,9 +104,7 @@ class EmulatedNode:
             prop, value = frames.decode_set(data)
             self._set(prop, value)
         except frames.FrameError as err:
-            self._error(
-                ERR_MALFORMED, f"node {self.node_id}: malformed frame {can_id:#05x} {data.hex()}: {err}"
-            )
+            self._error(ERR_MALFORMED, f"node {self.node_id}: malformed frame {can_id:#05x} {data.hex()}: {err}")
         return []
 
     def overhear(self, now: float, can_id: int, data: bytes) -> list[Frame]:

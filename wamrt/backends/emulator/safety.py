@@ -30,6 +30,7 @@ from wamrt.drivers.puck.units import q412_to_velocity
 if TYPE_CHECKING:
     from wamrt.backends.emulator.arm import EmulatedArm
 
+SPEED_WINDOW_S = 0.01  # speed from positions at least this far apart (5 cycles at 500 Hz)
 FAULT_ESCALATION_S = 0.5  # still above VL2 this long after a velocity-fault idle: E-stop (§9.2)
 
 
@@ -129,9 +130,7 @@ class EmulatedSafetyModule(EmulatedNode):
         self.arm.log_event(f"safety module {mode.name}: {why}")
         puck_mode = 2 if mode == SafetyMode.ACTIVE else 0
         # SET MODE to group 0, from node 10: CAN ID 0x540 (§9.7); the pucks take it, the host ignores it.
-        self.arm.emit(
-            self, encode_id(SAFETY_ID, Group.WHOLE_BUS, group=True), frames.encode_set(8, puck_mode)
-        )
+        self.arm.emit(self, encode_id(SAFETY_ID, Group.WHOLE_BUS, group=True), frames.encode_set(8, puck_mode))
         return []
 
     def _fault(self, field: str, why: str) -> None:
@@ -172,9 +171,13 @@ class EmulatedSafetyModule(EmulatedNode):
             return
         q = self.arm.counts_to_joint(np.array([self._counts[i] for i in range(1, n + 1)]))
         self._counts.clear()
-        last, self._last_sample = self._last_sample, (now, q)
-        if last is None or now <= last[0]:
+        last = self._last_sample
+        if last is None or now - last[0] > 1.0:  # first sample, or polling resumed after a pause
+            self._last_sample = (now, q)
             return
+        if now - last[0] < SPEED_WINDOW_S:  # measure over a window: cycle jitter must not look like speed
+            return
+        self._last_sample = (now, q)
         self._speed = self._speed_between(last[1], q, now - last[0])
         self._check_speed(now)
 

@@ -134,9 +134,7 @@ class EmulatorNode(Node):
         if o.interface == "socketcand":
             self.server = SocketcandServer(o.host, o.port, {o.channel: self.hub})
         else:
-            self.can_bus = open_bus(
-                CanConfig(interface=o.interface, channel=o.channel, options=o.can_options)
-            )
+            self.can_bus = open_bus(CanConfig(interface=o.interface, channel=o.channel, options=o.can_options))
         self.recorder = HubRecorder(self.hub, o.log) if o.log else None
         self.viewer = None
         if o.viewer:

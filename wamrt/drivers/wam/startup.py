@@ -58,6 +58,7 @@ class ArmInfo:
     p_id: int
     t_id: int
     home: np.ndarray
+    torque_clamp: int = 8191  # |puck torque| the driver never exceeds: below the module's TL1 (warning)
     zeroed_now: bool = False
     notes: list[str] = field(default_factory=list)
 
@@ -239,6 +240,9 @@ def start_up(pb: PuckBus, cfg: StartupConfig | None = None, report: Report | Non
     info = ArmInfo(model, pucks, sm, cts, ipnm, Transforms.for_arm(model, cts, ipnm), p_id, t_id, home)
     info.zeroed_now = zero(pb, info, cfg)
     set_limits(pb, sm, cfg)
+    tl1 = pb.get(sm, "TL1")
+    if tl1 > 0:  # commands above TL2 would idle the arm: stay below the warning level
+        info.torque_clamp = min(8191, tl1 - 1)
     pb.set(sm, "IFAULT", IFAULT_COUNT)  # §10 step 10
     say(f"{model} ready ({'zeroed at home' if info.zeroed_now else 'already zeroed'}); press Shift+Activate")
     return info

@@ -1,0 +1,231 @@
+"""The WAM driver against the emulated arm (MuJoCo plant) in one process over python-can ``virtual``."""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections.abc import Iterator
+
+import can
+import numpy as np
+import pytest
+
+from wamrt.backends.emulator.arm import EmulatedArm
+from wamrt.backends.emulator.link import BusLink
+from wamrt.backends.emulator.mujoco_model import single_arm_scene
+from wamrt.backends.emulator.mujoco_plant import MujocoScene
+from wamrt.drivers.kinematics import tool_position
+from wamrt.drivers.puck.properties import SafetyMode
+from wamrt.drivers.wam.controller import ArmController
+from wamrt.drivers.wam.loop import ControlLoop
+from wamrt.drivers.wam.puckbus import PuckBus
+from wamrt.drivers.wam.startup import StartupConfig, StartupError, start_up
+from wamrt.drivers.wam_params import SHOULDER_HEIGHT
+
+_channels = itertools.count()
+FAST = StartupConfig(wake_settle_s=0.1, idle_timeout_s=5.0)
+
+
+class SimClock:
+    """Simulated time for a lock-stepped rig: the emulated arm, its plant and the controller read it."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class Rig:
+    """Driver and emulated arm (MuJoCo) lock-stepped in simulated time: deterministic, whatever the load.
+
+    Start-up runs in real time (the emulator's clock thread paces it); then every control cycle advances
+    the simulation by one period, runs the driver's cycle, and waits until the emulator has taken the
+    torque frames, so nothing depends on thread scheduling.
+    """
+
+    PERIOD = 0.002
+
+    def __init__(self, bottles: bool = False) -> None:
+        self.scene = MujocoScene(single_arm_scene(bottles=bottles))
+        self.plant = self.scene.arms["arm1"]
+        ch = f"drv-{next(_channels)}"
+        self.arm_bus, self.host_bus = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
+        self.clock = SimClock()
+        self.arm = EmulatedArm("wam7w", self.plant, clock=self.clock)
+        self.link = BusLink(self.arm, self.arm_bus)
+        self.pb = PuckBus(self.host_bus)
+        self.events: list[tuple[str, str]] = []
+        self.loop: ControlLoop | None = None
+        self.controller: ArmController | None = None
+
+    def start(self, controller: ArmController | None = None) -> ControlLoop:
+        self._real_time_start_up()
+        info = start_up(self.pb, FAST)
+        self.controller = controller or ArmController(info.model, clock=self.clock)
+        self.loop = ControlLoop(self.pb, info, self.controller, on_event=lambda k, t: self.events.append((k, t)))
+        return self.loop
+
+    def _real_time_start_up(self) -> None:
+        """Start-up waits in real time (wakes, settling): let simulated time follow the wall clock meanwhile."""
+        import threading
+
+        done = threading.Event()
+        t0, s0 = time.monotonic(), self.clock.t
+
+        def follow() -> None:
+            while not done.is_set():
+                self.clock.t = s0 + (time.monotonic() - t0)
+                time.sleep(0.001)
+
+        thread = threading.Thread(target=follow, daemon=True)
+        thread.start()
+        self._stop_follow = lambda: (done.set(), thread.join())
+
+    def run(self, seconds: float, each=None) -> None:
+        """*seconds* of simulated time, one control cycle per period; *each(t)* before every cycle."""
+        if hasattr(self, "_stop_follow"):
+            self._stop_follow()
+            del self._stop_follow
+        for _ in range(round(seconds / self.PERIOD)):
+            self.clock.t += self.PERIOD
+            if each is not None:
+                each(self.clock.t)
+            self.arm.tick()  # the plant to now, the safety module's checks
+            self.loop.cycle(self.clock.t, time.monotonic() + 0.02)
+            deadline = time.monotonic() + 1.0
+            while self.arm.frames_in < self.pb.sent:  # the torque frames are in
+                assert time.monotonic() < deadline, "the emulator stopped taking frames"
+                time.sleep(0)  # hand the GIL to the emulator's reader thread
+
+    def stream(self, point: np.ndarray, seconds: float) -> None:
+        """Send *point* as a 10 Hz directional-point stream for *seconds* of simulated time."""
+        state = {"next": 0.0}
+
+        def each(t: float) -> None:
+            if t >= state["next"]:
+                self.controller.set_point(point)
+                state["next"] = t + 0.1
+
+        self.run(seconds, each)
+
+    def close(self) -> None:
+        if hasattr(self, "_stop_follow"):
+            self._stop_follow()
+        self.link.close()
+        self.arm_bus.shutdown()
+        self.host_bus.shutdown()
+
+
+@pytest.fixture
+def rig() -> Iterator[Rig]:
+    r = Rig()
+    yield r
+    r.close()
+
+
+def activate(rig: Rig) -> None:
+    rig.arm.pendant("activate")
+    rig.run(0.2)  # the module's mode is polled every 50 ms
+    assert rig.loop.safety == SafetyMode.ACTIVE, rig.events
+
+
+def test_start_up_then_the_arm_holds_against_gravity(rig: Rig) -> None:
+    loop = rig.start()
+    activate(rig)
+    rig.run(0.3)  # the wrist sagged a little while idle (braked): the loop takes it back first
+    q0 = rig.plant.joint_positions()
+    rig.run(2.0)
+    assert np.abs(rig.plant.joint_positions() - q0).max() < 0.005
+    assert loop.fault is None and loop.stats.missed_cycles == 0
+
+
+def test_moves_to_a_cartesian_target_within_5_mm(rig: Rig) -> None:
+    rig.start()
+    activate(rig)
+    target = np.array([0.5, 0.0, 0.15])  # robot frame: 0.15 m above the tabletop
+    report = rig.controller.set_point(target)
+    assert report.accepted and not report.clamped
+    rig.stream(target, 10.0)
+    why = f"events {rig.events}; safety module: {rig.arm.safety.last_error}"
+    assert rig.loop.safety == SafetyMode.ACTIVE, why
+    assert np.linalg.norm(rig.plant.tool_position() - target) < 0.005  # world = robot frame for arm 1
+
+
+def test_follows_a_10_hz_stream_along_the_task_line(rig: Rig) -> None:
+    rig.start()
+    activate(rig)
+    start = np.array([0.5, 0.4, 0.15])
+    rig.stream(start, 10.0)
+    errors = []
+    for y in np.linspace(0.4, -0.4, 100):  # 100 directional points at 10 Hz (DESIGN §4)
+        rig.stream(np.array([0.5, y, 0.15]), 0.1)
+        errors.append(np.linalg.norm(rig.plant.tool_position()[:2] - [0.5, y]))
+    why = f"events {rig.events}; safety module: {rig.arm.safety.last_error}"
+    assert rig.loop.fault is None and rig.loop.safety == SafetyMode.ACTIVE, why
+    assert np.median(errors) < 0.05, why  # the attractor lags the stream a little
+    assert abs(rig.plant.tool_position()[2] - 0.15) < 0.01  # at the task height throughout
+
+
+def test_stale_target_holds_position(rig: Rig) -> None:
+    rig.start(ArmController("wam7w", target_timeout=0.2, clock=rig.clock))
+    activate(rig)
+    rig.controller.set_point(np.array([0.6, 0.2, 0.3]))
+    rig.run(0.3)  # no more points: the reference stops
+    assert rig.controller.stale
+    rig.run(0.5)
+    q = rig.plant.joint_positions()
+    rig.run(0.5)
+    assert np.abs(rig.plant.joint_positions() - q).max() < 0.01
+
+
+def test_a_puck_that_stops_replying_faults_the_arm(rig: Rig) -> None:
+    loop = rig.start()
+    activate(rig)
+    rig.arm.pucks[4].power_off()  # one puck goes silent
+    rig.run(0.1)  # 50 cycles: 100 ms
+    assert loop.fault == "50 consecutive cycles without every position reply"
+    assert ("fault", loop.fault) in rig.events
+    rig.run(0.1)
+    assert rig.arm.mode == SafetyMode.IDLE  # the driver asked the module to idle the arm
+
+
+def test_safety_module_torque_fault_is_seen_as_idle(rig: Rig) -> None:
+    loop = rig.start()
+    activate(rig)
+    rig.arm.safety.values["TL2"] = 10  # any real torque now exceeds the limit
+    rig.run(0.2)
+    assert loop.safety == SafetyMode.IDLE
+    assert any(k == "idle" for k, _ in rig.events)
+    assert "torque" in rig.arm.safety.faults.latched()
+
+
+def test_estop_is_reported_and_the_recovery_procedure_brings_the_arm_back(rig: Rig) -> None:
+    loop = rig.start()
+    activate(rig)
+    rig.arm.pendant("estop")
+    rig.run(0.2)
+    assert loop.safety == SafetyMode.ESTOP and ("estop", "E-stop: the safety module removed motor power") in rig.events
+    assert loop.fault is not None  # the pucks fell silent
+    # Recovery (libbarrett's cleanUpAfterEstop): release, put the arm at home, Shift+Idle, start up again.
+    rig.arm.pendant("release")
+    rig.plant.set_joint_positions(rig.plant.params.home)
+    rig.arm.pendant("idle")
+    loop2 = rig.start()
+    activate(rig)
+    rig.run(0.3)
+    assert loop2.fault is None and loop2.safety == SafetyMode.ACTIVE
+
+
+def test_start_up_without_an_arm_says_what_it_expected() -> None:
+    bus = can.Bus(interface="virtual", channel=f"drv-empty-{next(_channels)}")
+    try:
+        with pytest.raises(StartupError, match=r"no safety module \(node 10\) answered; nodes found: none"):
+            start_up(PuckBus(bus), FAST)
+    finally:
+        bus.shutdown()
+
+
+def test_tool_frame_conventions() -> None:
+    q = np.array([0.0, 1.189, 0.0, 2.191, 0.0, -0.239, 0.0])
+    assert tool_position(q)[2] + SHOULDER_HEIGHT == pytest.approx(0.146, abs=0.01)

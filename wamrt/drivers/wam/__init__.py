@@ -1,0 +1,1 @@
+"""The Barrett WAM driver: control, bus cycle and process around the puck protocol."""

@@ -1,0 +1,333 @@
+"""Pure control functions of the WAM driver (DESIGN.md §4-5, wam-model.md §2.3-2.7).
+
+One 2 ms cycle (DESIGN §5): filter the joint velocity (:func:`filter_velocity`), advance the joint
+reference with the second-order attractor of eq. 1, ``p̈ = Kp·(g − p) − Kd·ṗ`` (:func:`attractor_step`),
+``g`` the tool-down IK solution of the latest directional point (:func:`goal_from_point`), then joint PD
+plus gravity compensation (:func:`joint_torques`). Moves to a joint pose use a trapezoidal profile
+(:func:`trapezoid`, :func:`sample`). No hidden state: every function takes its state and returns the new
+one. Per-joint arrays have length n (7, or 4 for wam4) and broadcast over leading dimensions. The WAM's
+numbers come from :mod:`wamrt.drivers.wam_params`; the libbarrett gains, which it lacks, are defined here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from wamrt.drivers import kinematics
+from wamrt.drivers.puck.units import Model, dof
+from wamrt.drivers.wam_params import JOINT_LOWER, JOINT_UPPER, SHOULDER_HEIGHT, TORQUE_LIMIT
+
+Array = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+# libbarrett config/wam7w.conf joint_position_control (wam-model.md §2.7) and the controllers'
+# control_signal_limit [N·m] (§2.5).
+KP_7W = (900.0, 2500.0, 600.0, 500.0, 50.0, 50.0, 8.0)
+KD_7W = (10.0, 20.0, 5.0, 2.0, 0.5, 0.5, 0.05)
+CONTROL_SIGNAL_LIMIT_7W = (25.0, 20.0, 15.0, 15.0, 5.0, 5.0, 5.0)
+VELOCITY_FILTER_OMEGA = 180.0  # libbarrett joint_velocity_filter low-pass [rad/s] (§2.7)
+ATTRACTOR_KP = 25.0  # eq. 1 stiffness [s⁻²]: ω = 5 rad/s
+ATTRACTOR_VMAX = 1.0  # joint-reference speed limit [rad/s] (IRI MoveIt's 1.0 rad/s, §2.4)
+LIMIT_MARGIN = math.radians(5.0)  # soft joint limits: the hard ones minus 5° (§2.3, §7)
+MOVE_VMAX = 0.5  # libbarrett moveTo joint-space defaults [rad/s], [rad/s²] (§2.4)
+MOVE_AMAX = 0.5
+
+
+def _frozen(values: ArrayLike) -> Array:
+    a = np.array(values, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
+# ---------------------------------------------------------------------------------------------- gains
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Joint PD gains and the PD output clamp (libbarrett joint_position_control, wam-model.md §2.5, §2.7)."""
+
+    kp: Array = field(default_factory=lambda: _frozen(KP_7W))  # [N·m/rad]
+    kd: Array = field(default_factory=lambda: _frozen(KD_7W))  # [N·m·s/rad]
+    limit: Array = field(default_factory=lambda: _frozen(CONTROL_SIGNAL_LIMIT_7W))  # control_signal_limit [N·m]
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "kd", "limit"):
+            object.__setattr__(self, name, _frozen(getattr(self, name)))
+        if not self.kp.shape == self.kd.shape == self.limit.shape or self.kp.ndim != 1:
+            raise ValueError("kp, kd and limit must be 1-D arrays of one length")
+
+    @property
+    def n(self) -> int:
+        return len(self.kp)
+
+    @classmethod
+    def for_model(cls, model: Model = "wam7w") -> Gains:
+        """wam7w's gains for the first ``dof(model)`` joints (J1-J4 for wam4)."""
+        n = dof(model)
+        return cls(kp=KP_7W[:n], kd=KD_7W[:n], limit=CONTROL_SIGNAL_LIMIT_7W[:n])
+
+
+# ------------------------------------------------------------------------------------ velocity filter
+
+
+def filter_velocity(
+    prev_q: ArrayLike, q: ArrayLike, prev_v: ArrayLike, dt: float, omega: float = VELOCITY_FILTER_OMEGA
+) -> Array:
+    """Low-passed finite-difference joint velocity (libbarrett joint_velocity_filter, wam-model.md §2.7).
+
+    First-order low-pass ``ω/(s + ω)`` of ``(q − prev_q)/dt``, discretised exactly for an input held over
+    the step: ``v = a·prev_v + (1 − a)·(q − prev_q)/dt``, ``a = exp(−ω·dt)`` ∈ [0, 1), stable for any
+    ``dt > 0``.
+    """
+    if not dt > 0:
+        raise ValueError(f"dt must be > 0, got {dt}")
+    a = math.exp(-omega * dt)
+    diff = (np.asarray(q, dtype=float) - np.asarray(prev_q, dtype=float)) / dt
+    return a * np.asarray(prev_v, dtype=float) + (1.0 - a) * diff
+
+
+@dataclass(frozen=True)
+class VelocityFilter:
+    """State of :func:`filter_velocity`: the last joint angles and filtered velocity."""
+
+    q: Array
+    v: Array
+    omega: float = VELOCITY_FILTER_OMEGA
+
+    @classmethod
+    def start(cls, q: ArrayLike, omega: float = VELOCITY_FILTER_OMEGA) -> VelocityFilter:
+        """A filter at rest at *q*."""
+        q = np.array(q, dtype=float)
+        return cls(q=q, v=np.zeros_like(q), omega=omega)
+
+    def update(self, q: ArrayLike, dt: float) -> VelocityFilter:
+        """The filter after the new measurement *q*, *dt* seconds after the last one."""
+        return VelocityFilter(np.array(q, dtype=float), filter_velocity(self.q, q, self.v, dt, self.omega), self.omega)
+
+
+# ----------------------------------------------------------------------------------------- attractor
+
+
+def soft_limits(model: Model = "wam7w", margin: float = LIMIT_MARGIN) -> tuple[Array, Array]:
+    """Joint limits of *model* shrunk by *margin* [rad] on each side (wam-model.md §2.3)."""
+    n = dof(model)
+    return JOINT_LOWER[:n] + margin, JOINT_UPPER[:n] - margin
+
+
+def attractor_step(
+    p: ArrayLike,
+    pd: ArrayLike,
+    goal: ArrayLike,
+    dt: float,
+    kp: ArrayLike = ATTRACTOR_KP,
+    kd: ArrayLike | None = None,
+    *,
+    vmax: ArrayLike = ATTRACTOR_VMAX,
+    limits: tuple[ArrayLike, ArrayLike] | None = None,
+) -> tuple[Array, Array]:
+    """One semi-implicit Euler step of the joint reference's attractor ``p̈ = Kp·(g − p) − Kd·ṗ`` (eq. 1).
+
+    ``ṗ ← ṗ + dt·p̈``, clipped to ±*vmax* per joint, then ``p ← p + dt·ṗ``: p moves at most ``vmax·dt``
+    per step, so a jump of the goal never makes the reference jump. ``kd=None`` is critical damping of
+    the discrete system, ``Kd = 2·√Kp − dt·Kp`` (a double pole at ``1 − dt·√Kp``; → 2·√Kp as dt → 0),
+    so a step from rest never overshoots (needs ``dt·√Kp < 1``). p is clipped to *limits* (default
+    :func:`soft_limits` for n = 7 or 4 joints) and ṗ zeroed where clipped; a joint already outside them
+    may only move back in (the range is widened to hold the current p: no jump either).
+    Returns the new ``(p, ṗ)``.
+    """
+    p, pd, goal = (np.asarray(v, dtype=float) for v in (p, pd, goal))
+    kp = np.asarray(kp, dtype=float)
+    kd = 2.0 * np.sqrt(kp) - dt * kp if kd is None else np.asarray(kd, dtype=float)
+    vmax = np.asarray(vmax, dtype=float)
+    if limits is None:
+        limits = soft_limits("wam4" if p.shape[-1] == 4 else "wam7w")
+    lo = np.minimum(np.asarray(limits[0], dtype=float), p)
+    hi = np.maximum(np.asarray(limits[1], dtype=float), p)
+    pd_new = np.clip(pd + dt * (kp * (goal - p) - kd * pd), -vmax, vmax)
+    p_free = p + dt * pd_new
+    p_new = np.clip(p_free, lo, hi)
+    return p_new, np.where(p_new != p_free, 0.0, pd_new)
+
+
+# ------------------------------------------------------------------------------------------- torques
+
+
+def joint_torques(
+    q: ArrayLike,
+    qd: ArrayLike,
+    q_ref: ArrayLike,
+    qd_ref: ArrayLike,
+    gains: Gains,
+    gravity: ArrayLike,
+    *,
+    torque_limit: ArrayLike | None = None,
+) -> tuple[Array, BoolArray]:
+    """Joint torques [N·m]: gravity (plus any feed-forward) + PD, DESIGN §5, wam-model.md §2.5, §7.
+
+    Only the PD part ``Kp·(q_ref − q) + Kd·(q̇_ref − q̇)`` is clamped to ``gains.limit`` (J2's gravity,
+    ≈ 26 N·m on the task lines, exceeds its 20 N·m PD clamp and must pass); the total is then clamped to
+    *torque_limit* (default ``wam_params.TORQUE_LIMIT``) as a last safety net. Returns ``(tau, saturated)``,
+    saturated True per joint where either clamp acted.
+    """
+    q, qd, q_ref, qd_ref, gravity = (np.asarray(v, dtype=float) for v in (q, qd, q_ref, qd_ref, gravity))
+    pd = gains.kp * (q_ref - q) + gains.kd * (qd_ref - qd)
+    pd_c = np.clip(pd, -gains.limit, gains.limit)
+    tl = TORQUE_LIMIT[: gains.n] if torque_limit is None else np.asarray(torque_limit, dtype=float)
+    tau = gravity + pd_c
+    tau_c = np.clip(tau, -tl, tl)
+    return tau_c, np.asarray((pd_c != pd) | (tau_c != tau))
+
+
+# ----------------------------------------------------------------------------------------- workspace
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Box for directional points in the robot frame [m] (DESIGN §4).
+
+    Robot frame: origin on the WAM's mounting plate (on the tabletop), x towards the table centre, z up;
+    z is the height above the tabletop.
+    """
+
+    x: tuple[float, float] = (0.25, 0.85)
+    y: tuple[float, float] = (-0.6, 0.6)
+    z: tuple[float, float] = (0.05, 0.5)
+
+    def __post_init__(self) -> None:
+        for name in ("x", "y", "z"):
+            lo, hi = getattr(self, name)
+            if not lo <= hi:
+                raise ValueError(f"workspace {name} range {lo}..{hi} is empty")
+
+    @property
+    def lower(self) -> Array:
+        return np.array([self.x[0], self.y[0], self.z[0]])
+
+    @property
+    def upper(self) -> Array:
+        return np.array([self.x[1], self.y[1], self.z[1]])
+
+
+TABLE_WORKSPACE = Workspace()
+
+
+def clamp_to_workspace(point: ArrayLike, workspace: Workspace = TABLE_WORKSPACE) -> tuple[Array, BoolArray]:
+    """Clamp robot-frame point(s) ``(..., 3)`` into *workspace* (DESIGN §5). Returns ``(point, was_clamped)``."""
+    p = np.asarray(point, dtype=float)
+    c = np.clip(p, workspace.lower, workspace.upper)
+    return c, np.asarray(np.any(c != p, axis=-1))
+
+
+def robot_to_base(point: ArrayLike) -> Array:
+    """Robot-frame point(s) → libbarrett base frame (shoulder centre, SHOULDER_HEIGHT up; wam-model.md §0)."""
+    return np.asarray(point, dtype=float) - np.array([0.0, 0.0, SHOULDER_HEIGHT])
+
+
+def base_to_robot(point: ArrayLike) -> Array:
+    """libbarrett base-frame point(s) → robot frame (inverse of :func:`robot_to_base`)."""
+    return np.asarray(point, dtype=float) + np.array([0.0, 0.0, SHOULDER_HEIGHT])
+
+
+def goal_from_point(
+    point: ArrayLike,
+    model: Model,
+    q_current: ArrayLike,
+    goal: ArrayLike | None = None,
+    *,
+    workspace: Workspace = TABLE_WORKSPACE,
+    yaw: ArrayLike | None = None,
+) -> tuple[Array, BoolArray]:
+    """Attractor goal g of eq. 1 for a directional point in the robot frame (DESIGN §4-5, wam-model.md §6).
+
+    Clamp to *workspace*, convert to the base frame, solve tool-down IK (:func:`kinematics.ik`, the DLS
+    fallback seeded with *q_current*), tool yaw q7 = *yaw* (default: q_current's q7, so the wrist does not
+    roll). Where IK fails (or the point is not finite) the current *goal* (default *q_current*) is kept and
+    ok is False. Batched over ``(..., 3)`` points; 7-DOF models only (ValueError for wam4).
+    """
+    if dof(model) != 7:
+        raise ValueError(f"tool-down goals need a 7-DOF wrist, not {model!r}")
+    q_current = np.asarray(q_current, dtype=float)
+    keep = q_current if goal is None else np.asarray(goal, dtype=float)
+    p = np.asarray(point, dtype=float)
+    finite = np.all(np.isfinite(p), axis=-1)
+    clamped, _ = clamp_to_workspace(np.where(finite[..., None], p, workspace.lower), workspace)
+    yaw = q_current[..., 6] if yaw is None else yaw
+    q, ok = kinematics.ik(robot_to_base(clamped), model, seed=q_current, yaw=yaw)
+    ok = np.asarray(ok & finite)
+    return np.where(ok[..., None], q, keep), ok
+
+
+# -------------------------------------------------------------------------------------- move profile
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Synchronised trapezoidal joint move ``q(t) = q0 + s(t)·(q1 − q0)``, s: 0 → 1 (libbarrett moveTo)."""
+
+    q0: Array
+    q1: Array
+    accel: float  # s̈ during the ramps [1/s²]
+    t_acc: float  # duration of each ramp [s]
+    t_flat: float  # duration of the constant-speed phase [s] (0: triangular profile)
+
+    @property
+    def duration(self) -> float:
+        return 2.0 * self.t_acc + self.t_flat
+
+    @property
+    def peak_rate(self) -> float:
+        """Peak ṡ [1/s]; joint i peaks at ``|q1 − q0|_i · peak_rate``."""
+        return self.accel * self.t_acc
+
+
+def trapezoid(q0: ArrayLike, q1: ArrayLike, vmax: ArrayLike = MOVE_VMAX, amax: ArrayLike = MOVE_AMAX) -> Profile:
+    """The fastest straight joint-space move q0 → q1 with |q̇_i| ≤ vmax_i, |q̈_i| ≤ amax_i (wam-model.md §2.4).
+
+    All joints share one trapezoidal (triangular for short moves) time law s(t), so they start and
+    arrive together; the joint that needs the longest sets it. vmax, amax: scalars or per joint.
+    """
+    q0, q1 = np.array(q0, dtype=float), np.array(q1, dtype=float)
+    dist = np.abs(q1 - q0)
+    vmax, amax = np.broadcast_to(vmax, dist.shape), np.broadcast_to(amax, dist.shape)
+    if np.any(vmax <= 0) or np.any(amax <= 0):
+        raise ValueError("vmax and amax must be > 0")
+    moving = dist > 0
+    if not moving.any():
+        return Profile(q0, q1, accel=0.0, t_acc=0.0, t_flat=0.0)
+    v = float(np.min(vmax[moving] / dist[moving]))  # ṡ limit
+    a = float(np.min(amax[moving] / dist[moving]))  # s̈ limit
+    if v * v >= a:  # triangular: the peak ṡ = √a stays below v
+        return Profile(q0, q1, accel=a, t_acc=math.sqrt(1.0 / a), t_flat=0.0)
+    return Profile(q0, q1, accel=a, t_acc=v / a, t_flat=1.0 / v - v / a)
+
+
+def sample(profile: Profile, t: ArrayLike) -> tuple[Array, Array]:
+    """``(q, q̇)`` of *profile* at time(s) *t* ``(...)`` → ``(..., n)`` each; q0 before 0, q1 after the end."""
+    t = np.asarray(t, dtype=float)
+    a, ta, total, vp = profile.accel, profile.t_acc, profile.duration, profile.peak_rate
+    tc = np.clip(t, 0.0, total)
+    rest = total - tc
+    s = np.where(
+        tc < ta, 0.5 * a * tc**2, np.where(tc <= total - ta, 0.5 * a * ta**2 + vp * (tc - ta), 1.0 - 0.5 * a * rest**2)
+    )
+    sd = np.where(tc < ta, a * tc, np.where(tc <= total - ta, vp, a * rest))
+    sd = np.where((t <= 0.0) | (t >= total), 0.0, sd)
+    dq = profile.q1 - profile.q0
+    q = np.where((t >= total)[..., None], profile.q1, profile.q0 + s[..., None] * dq)  # q1 exactly at the end
+    return q, sd[..., None] * dq
+
+
+# ------------------------------------------------------------------------------------------ staleness
+
+
+def target_fresh(last_stamp: float | None, now: float, timeout: float) -> bool:
+    """True while the latest directional point (received at *last_stamp*, same clock as *now*) is usable.
+
+    Stale when there is none, when it is older than *timeout* [s], or when it is more than *timeout* in
+    the future (a clock mix-up); NaN stamps are stale. A stale target makes the driver hold its goal.
+    """
+    return last_stamp is not None and abs(now - last_stamp) <= timeout
