@@ -132,6 +132,7 @@ class SafetyStatus(Message):
 
     arm: str
     mode: SafetyModeName
+    source: str = "emulator"  # "emulator" (the emulated module itself) or "driver" (the driver's view)
     levels: dict[str, str] = {}
     faults: list[str] = []
     last_error: str | None = None
@@ -166,6 +167,43 @@ class BottleState(Message):
     count: int = 0  # B: bottles tilted past 45° or moved off their spot
     positions: dict[str, list[float]] = {}
     stamp: float = 0.0
+
+
+class DirectionalPoint(Message):
+    """A Cartesian target for the tool, robot frame (x towards the table centre, z up from the mounting
+    plate), metres, on ``wamrt/{rig}/arm/{arm}/target`` at 10 Hz (DESIGN.md §3)."""
+
+    x: float
+    y: float
+    z: float
+    seq: int = 0
+    stamp: float = 0.0
+
+
+class ArmState(Message):
+    """The WAM driver's state of an arm, on ``wamrt/{rig}/arm/{arm}/state`` (decimated from 500 Hz)."""
+
+    arm: str
+    phase: str = "starting"  # starting, waiting, running, faulted
+    safety: SafetyModeName = "IDLE"
+    mode: str = "hold"  # controller mode: hold, follow, move
+    q: list[float] = []
+    qd: list[float] = []
+    tau: list[float] = []
+    tool: list[float] = []  # tool plate, robot frame
+    stale_target: bool = False
+    fault: str | None = None
+    message: str = ""
+    loop: dict[str, float] = {}
+    seq: int = 0
+    stamp: float = 0.0
+
+
+class ArmCommand(Message):
+    """A command to the WAM driver (queryable ``wamrt/{rig}/arm/{arm}/command``); the reply is an ArmState."""
+
+    action: Literal["hold", "move", "home", "recover"]
+    q: list[float] = []  # for move: the joint pose
 
 
 class PendantCommand(Message):

@@ -33,6 +33,7 @@ if TYPE_CHECKING:
 BUILTIN_KINDS: dict[str, str] = {
     "system": "wamrt.nodes.system:SystemNode",
     "emulator": "wamrt.backends.emulator.service:EmulatorNode",
+    "wam": "wamrt.drivers.wam.node:WamNode",
 }
 
 

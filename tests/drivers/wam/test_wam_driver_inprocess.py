@@ -220,7 +220,7 @@ def test_estop_is_reported_and_the_recovery_procedure_brings_the_arm_back(rig: R
 def test_start_up_without_an_arm_says_what_it_expected() -> None:
     bus = can.Bus(interface="virtual", channel=f"drv-empty-{next(_channels)}")
     try:
-        with pytest.raises(StartupError, match=r"no safety module \(node 10\) answered; nodes found: none"):
+        with pytest.raises(StartupError, match=r"no reply from the safety module \(node 10\) within 3 s"):
             start_up(PuckBus(bus), FAST)
     finally:
         bus.shutdown()

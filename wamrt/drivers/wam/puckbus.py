@@ -111,6 +111,11 @@ class PuckBus:
                 return got
             self.pump(left)
 
+    def read_reply_to_stat(self, node: int, timeout: float) -> bytes | None:
+        """GET STAT (ID 5 in every table) to *node* and its reply, or None."""
+        self.send(host_to(node), frames.encode_get(5))
+        return self.read(reply_id(node), timeout)
+
     def drain(self) -> None:
         while self.pump(0.0):
             pass

@@ -67,6 +67,18 @@ class ArmInfo:
         return len(self.pucks)
 
 
+def wait_for_bus(pb: PuckBus, timeout: float = 3.0) -> None:
+    """Until the safety module answers a GET STAT: a fresh connection may not carry frames yet (a socketcand
+    server holds them for its first 50 ms), and enumeration's 1 ms windows must not be spent on that."""
+    deadline = time.monotonic() + timeout
+    while pb.read_reply_to_stat(SAFETY_ID, 0.05) is None:
+        if time.monotonic() > deadline:
+            raise StartupError(
+                f"{pb.name}: no reply from the safety module (node 10) within {timeout:.0f} s:"
+                " is the arm powered and on this bus (or `wamrt emulate` running)?"
+            )
+
+
 def enumerate_nodes(pb: PuckBus, window: float = 0.001) -> dict[int, RemotePuck]:
     """§10 step 2: GET STAT to IDs 1..31, 1 ms each, then ROLE, VERS, STAT of every responder."""
     present = []
@@ -224,6 +236,7 @@ def start_up(pb: PuckBus, cfg: StartupConfig | None = None, report: Report | Non
     """Steps 2-10 of §10; the control loop (step 11) starts afterwards and waits for Shift-activate."""
     cfg = cfg or StartupConfig()
     say = report or (lambda text: log.info("%s", text))
+    wait_for_bus(pb)
     pb.drain()
     found = enumerate_nodes(pb, cfg.enumerate_window_s)
     pucks, sm = arm_pucks(found)
