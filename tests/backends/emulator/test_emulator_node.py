@@ -61,8 +61,9 @@ async def test_emulator_on_a_python_can_bus_with_zenoh_status_and_pendant() -> N
                                  payload=PendantCommand(action="estop"))  # fmt: skip
         assert reply.msg.mode == "ESTOP" and reply.msg.estop_latched and reply.msg.display == "E"
         assert await asyncio.to_thread(host.get, SM, MODE) == 0
-        seen = {(await status.recv(timeout=5)).msg.mode for _ in range(2)}
-        assert "ESTOP" in seen
+        async with asyncio.timeout(5):  # statuses from before the E-stop may still be queued
+            while (await status.recv()).msg.mode != "ESTOP":
+                pass
         assert (await load.recv(timeout=5)).msg.frames > 0
 
     try:
