@@ -7,6 +7,7 @@ standard DH frames: frame 0 at the shoulder centre, z up, 0.346 m above the moun
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,6 +111,12 @@ def combine(m1: float, c1: np.ndarray, i1: np.ndarray, m2: float, c2: np.ndarray
 
 
 def arm_params(model: Model = "wam7w") -> ArmParams:
+    """The numbers of *model* (cached: the 500 Hz loop asks every cycle; the arrays are read-only)."""
+    return _arm_params(model, TOOL_MASS)
+
+
+@functools.lru_cache(maxsize=16)
+def _arm_params(model: Model, tool_mass: float) -> ArmParams:
     n = dof(model)
     dh = _DH_7W.copy()
     mass, com, inertia = _MASS_7W.copy(), _COM_7W.copy(), _INERTIA_7W.copy()
@@ -121,11 +128,15 @@ def arm_params(model: Model = "wam7w") -> ArmParams:
     elif model == "wam7g":
         dh[4, 2], dh[6, 2] = 0.453, 0.0
         home = HOME_7G
-    if n == 7:
-        mass[6], com[6], inertia[6] = combine(mass[6], com[6], inertia[6], TOOL_MASS, TOOL_COM, TOOL_INERTIA)
-    return ArmParams(
+    if n == 7 and tool_mass > 0:
+        mass[6], com[6], inertia[6] = combine(mass[6], com[6], inertia[6], tool_mass, TOOL_COM, TOOL_INERTIA)
+    params = ArmParams(
         model=model, dh=dh[:n], mass=mass[:n], com=com[:n], inertia=inertia[:n], lower=JOINT_LOWER[:n].copy(),
         upper=JOINT_UPPER[:n].copy(), armature=ARMATURE[:n].copy(), damping=DAMPING[:n].copy(),
         friction=FRICTION[:n].copy(), torque_limit=TORQUE_LIMIT[:n].copy(), home=home[:n].copy(),
         tool_offset=tool_offset,
     )  # fmt: skip
+    for value in vars(params).values():
+        if isinstance(value, np.ndarray):
+            value.setflags(write=False)
+    return params

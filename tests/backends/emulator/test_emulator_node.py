@@ -56,7 +56,7 @@ async def test_emulator_on_a_python_can_bus_with_zenoh_status_and_pendant() -> N
         status = bus.subscribe(keys.arm("emu", "arm1", "safety"), SafetyStatus)
         load = bus.subscribe(keys.arm("emu", "arm1", "bus"), CanBusLoad)
         host = ScriptedHost(host_bus)
-        await asyncio.to_thread(start_up, host)
+        await asyncio.to_thread(start_up, host, "wam7w", 0.005)  # the 1 ms window is tested elsewhere
         (reply,) = await bus.get(keys.arm("emu", "arm1", "pendant"), SafetyStatus,
                                  payload=PendantCommand(action="estop"))  # fmt: skip
         assert reply.msg.mode == "ESTOP" and reply.msg.estop_latched and reply.msg.display == "E"
@@ -139,7 +139,7 @@ async def test_dual_arm_rig_two_buses_one_process() -> None:
 
     async def body(bus: Bus) -> None:
         for h in hosts:
-            await asyncio.to_thread(start_up, ScriptedHost(h))
+            await asyncio.to_thread(start_up, ScriptedHost(h), "wam7w", 0.005)
         await bus.get(keys.arm("emu", "2", "pendant"), SafetyStatus, payload=PendantCommand(action="activate"))
         modes = [await asyncio.to_thread(ScriptedHost(h).get, SM, MODE) for h in hosts]
         assert modes == [1, 2]  # each arm has its own safety module

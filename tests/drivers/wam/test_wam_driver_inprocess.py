@@ -23,7 +23,7 @@ from wamrt.drivers.wam.startup import StartupConfig, StartupError, start_up
 from wamrt.drivers.wam_params import SHOULDER_HEIGHT
 
 _channels = itertools.count()
-FAST = StartupConfig(wake_settle_s=0.1, idle_timeout_s=5.0)
+FAST = StartupConfig(wake_settle_s=0.1, idle_timeout_s=5.0, enumerate_window_s=0.005)  # not the window under test
 
 
 class SimClock:
