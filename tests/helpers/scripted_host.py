@@ -133,9 +133,11 @@ def wait_awake(host: ScriptedHost, nodes: range, timeout: float = 2.0) -> None:
 
 
 def start_up(
-    host: ScriptedHost, model: str = "wam7w", window: float = 0.001, home: list[float] | None = None
+    host: ScriptedHost, model: str = "wam7w", window: float = 0.005, home: list[float] | None = None
 ) -> list[int]:
-    """Steps 2-10 of §10; returns the defined home counts. *window*: enumeration wait (libbarrett: 1 ms)."""
+    """Steps 2-10 of §10; returns the defined home counts. *window*: the enumeration wait; libbarrett's
+    1 ms is checked on its own (test_enumeration_in_libbarretts_1_ms_window): a loaded test machine may
+    miss it now and then, which is not what the other tests are about."""
     found = host.enumerate(window)
     n = 4 if model == "wam4" else 7
     assert sorted(found) == [*range(1, n + 1), SM]

@@ -42,7 +42,7 @@ def test_scripted_host_across_processes_with_can_logger(start_daemon, tmp_path: 
     try:
         host = ScriptedHost(bus)
         assert host.get(SM, MODE, timeout=2.0) == 1  # the link is up (and warm) before enumerating
-        start_up(host, window=0.002)
+        start_up(host)
         r = _wamrt("pendant", "activate", "--connect", emu.endpoint, "--config", str(emu.config))
         assert r.returncode == 0, r.stderr
         assert r.stdout.strip() == "arm arm1: ACTIVE (display 'A')"

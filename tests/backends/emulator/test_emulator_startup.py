@@ -25,6 +25,18 @@ def test_libbarrett_start_up_then_500_cycles(rig) -> None:
     assert host.get(SM, MODE) == 2, arm.events  # no heartbeat, torque or velocity fault
 
 
+def test_enumeration_in_libbarretts_1_ms_window(rig) -> None:
+    """Every node answers GET STAT within libbarrett's 1 ms (§10 step 2); a loaded machine gets 3 tries."""
+    _, host = rig()
+    attempts = []
+    for _ in range(3):
+        found = host.enumerate(window=0.001)
+        attempts.append(sorted(found))
+        if sorted(found) == [*range(1, 8), SM]:
+            break
+    assert attempts[-1] == [*range(1, 8), SM], attempts
+
+
 def test_gimbals_and_4dof_are_recognised(rig) -> None:
     _, host = rig(model="wam7g")
     host.wake(range(7, 8))
