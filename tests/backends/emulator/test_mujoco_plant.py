@@ -94,7 +94,9 @@ def test_gravity_compensation_alone_holds_the_arm_through_pucks_and_can() -> Non
             return q_home + (HOLD_POSE - q_home) * (10 * x**3 - 15 * x**4 + 6 * x**5)
 
         paced(move + 1.0, trajectory)
-        assert np.abs(plant.joint_positions() - HOLD_POSE).max() < 0.05, arm.events
+        # At the pose as the host's encoders see it (the true wrist is off by what zeroing at home could not
+        # know: it sagged a little while idle before start-up).
+        assert np.abs(cycle(None) - HOLD_POSE).max() < 0.05, arm.events
         start = plant.tool_position()
         paced(5.0, lambda s: None)  # gravity compensation only
         drift = np.linalg.norm(plant.tool_position() - start)
