@@ -39,7 +39,7 @@ def test_dual_arm_scene_both_arms_answer_on_their_own_buses() -> None:
         assert [h.get(SM, MODE) for h in hosts] == [1, 2]
         for h, c in zip(hosts, counts, strict=True):  # each bus answers for its own arm, at home
             pos = h.positions(range(1, 8))
-            assert None not in pos and np.allclose(pos, c, atol=500)  # idle: braked, sagging a little
+            assert None not in pos and np.allclose(pos, c, atol=2000)  # idle: braked, the wrist sags a little
     finally:
         for _, link, a, h in rigs:
             link.close()
