@@ -8,7 +8,6 @@ see ``wamrt.backends.emulator``) or ``osmesa``.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -92,6 +91,3 @@ def top_view(tool_path: np.ndarray, bottles: dict[str, np.ndarray], start: dict[
     fig.savefig(out, dpi=100)
     plt.close(fig)
     return out
-
-
-OnStep = Callable[..., None]

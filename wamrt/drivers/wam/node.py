@@ -123,6 +123,15 @@ class WamNode(Node):
             self.controller.move_to(np.array(cmd.q))
         return self.state()
 
+    def _loop_stats(self) -> dict[str, float]:
+        """The loop's statistics, recomputed once a second: percentiles over thousands of samples at the
+        state rate would take the GIL from the 500 Hz thread for nothing."""
+        now = time.monotonic()
+        if self.loop is not None and now - getattr(self, "_stats_at", -1e9) >= 1.0:
+            self._stats_at = now
+            self._stats = {k: round(v, 4) for k, v in self.loop.stats.summary().items()}
+        return getattr(self, "_stats", {})
+
     def state(self) -> ArmState:
         o: WamOptions = self.ctx.options  # type: ignore[assignment]
         self._seq += 1
@@ -135,7 +144,7 @@ class WamNode(Node):
             arm=o.arm, phase=phase, safety=s.safety.name, mode=self.controller.mode,  # type: ignore[arg-type]
             q=s.q.round(5).tolist(), qd=s.qd.round(4).tolist(), tau=s.tau.round(3).tolist(),
             tool=tool.round(5).tolist(), stale_target=self.controller.stale, fault=s.fault, message=self.message,
-            loop={k: round(v, 4) for k, v in self.loop.stats.summary().items()}, seq=self._seq, stamp=time.time(),
+            loop=self._loop_stats(), seq=self._seq, stamp=time.time(),
         )  # fmt: skip
 
     async def run(self) -> None:
