@@ -31,3 +31,20 @@ def system_status(rig: str) -> str:
 def arm(rig: str, arm_name: str, what: str) -> str:
     """``wamrt/{rig}/arm/{arm}/{state|target|safety}``."""
     return f"{rig_prefix(rig)}/arm/{arm_name}/{what}"
+
+
+def skeleton(rig: str, what: str) -> str:
+    """``wamrt/{rig}/skeleton/{frame|gesture}``."""
+    return f"{rig_prefix(rig)}/skeleton/{what}"
+
+
+def intervention(rig: str, what: str = "state") -> str:
+    return f"{rig_prefix(rig)}/intervention/{what}"
+
+
+def trajectories(rig: str, what: str = "**") -> str:
+    return f"{rig_prefix(rig)}/trajectories/{what}"
+
+
+def learner(rig: str, what: str = "**") -> str:
+    return f"{rig_prefix(rig)}/learner/{what}"

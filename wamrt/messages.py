@@ -210,3 +210,47 @@ class PendantCommand(Message):
     """An operator's pendant action, sent to the emulator's ``wamrt/{rig}/arm/{arm}/pendant`` queryable."""
 
     action: PendantAction
+
+
+# -- skeleton messages -----------------------------------------------------------------------------
+
+JointName = Literal[
+    "head", "neck", "torso", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_hand",
+    "right_hand", "left_hip", "right_hip",
+]
+GestureName = Literal["right_hand_raised", "right_hand_lowered"]
+
+
+class SkeletonJoint(msgspec.Struct, kw_only=True):
+    """One tracked joint: position in metres in the camera frame, and the tracker's confidence 0…1."""
+
+    x: float
+    y: float
+    z: float
+    confidence: float = 1.0
+
+
+class SkeletonFrame(Message):
+    """The user's skeleton, on ``wamrt/{rig}/skeleton/frame`` at the source rate (30 Hz).
+
+    Camera frame as OpenNI's world coordinates, in metres: x to the camera's right as seen from behind it
+    (mirror off), y up, z away from the camera along the optical axis. ``joints`` holds what the source
+    knows (both hands at least); a joint the tracker lost is absent or has confidence 0.
+    """
+
+    source: str  # e.g. "synthetic", "oni:kinect_3dj_test.oni", "jsonl:session.jsonl"
+    frame: int
+    stamp: float  # seconds, the source's clock (time.time() for live sources, the recording's for files)
+    joints: dict[str, SkeletonJoint] = {}
+    user: int = 1
+    right_hand_raised: bool = False  # the raised-right-hand posture is being held now
+
+
+class GestureEvent(Message):
+    """A gesture, on ``wamrt/{rig}/skeleton/gesture`` when it happens."""
+
+    source: str
+    gesture: GestureName
+    frame: int
+    stamp: float
+    user: int = 1

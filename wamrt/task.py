@@ -1,0 +1,109 @@
+"""The paper's experiment as data (DESIGN.md §4): task lines, bottles, heights and the reward's constants.
+
+Every part of wamrt that needs the scene (the MuJoCo model, the synthetic user, the intervention FSM, the
+learner and the experiments) reads it from here, so the numbers are written once. Coordinates are in each
+arm's robot frame: origin at the WAM base (mounting plate on the tabletop), x towards the table centre,
+z up; the tool points down at ``height`` above the tabletop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+TaskName = Literal["single", "dual"]
+
+TABLE_SIZE = 1.3  # m, square tabletop
+BOTTLE_RADIUS = 0.035
+BOTTLE_HEIGHT = 0.20
+TOOL_RADIUS = 0.04  # the no-collision zone adds this around each bottle
+TASK_HEIGHT = 0.15  # tool plate above the tabletop
+ALPHA = 0.1  # reward per metre of tool path (eq. 5)
+RATE_HZ = 10.0  # directional points per second
+N_POINTS = 100  # points of the nominal trajectory (10 s)
+
+# How the user's hands map to a robot's plane: the user faces the camera from across the table, so a hand
+# moved towards the camera (camera −z) moves the tool away from the base (+x) and a hand moved to the
+# user's right (camera +x, OpenNI's convention: x right, y up, z away from the camera) moves the tool to −y.
+# robot_displacement = CAMERA_TO_ROBOT @ camera_displacement (eq. 2 works on displacements only).
+CAMERA_TO_ROBOT = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class ArmTask:
+    """One arm's part of the task, in that arm's robot frame."""
+
+    arm: str
+    start: tuple[float, float]
+    end: tuple[float, float]
+    bottles: dict[str, tuple[float, float]] = field(default_factory=dict)
+    camera_to_robot: np.ndarray = field(default_factory=lambda: CAMERA_TO_ROBOT.copy(), compare=False)
+
+    def line(self, n: int = N_POINTS) -> np.ndarray:
+        """The nominal straight trajectory: *n* equally spaced (x, y) points from start to end."""
+        s = np.linspace(0.0, 1.0, n)[:, None]
+        return (1.0 - s) * np.asarray(self.start) + s * np.asarray(self.end)
+
+    @property
+    def bottle_xy(self) -> np.ndarray:
+        """(B, 2) bottle centres in the order the nominal line meets them."""
+        xy = np.array(list(self.bottles.values()), dtype=float).reshape(-1, 2)
+        direction = np.subtract(self.end, self.start)
+        return xy[np.argsort((xy - np.asarray(self.start)) @ direction)]
+
+
+@dataclass(frozen=True)
+class Task:
+    """The single- or dual-arm task; ``scale`` halves path length and bottles for the dual task (eq. 5)."""
+
+    name: TaskName
+    arms: tuple[ArmTask, ...]
+    height: float = TASK_HEIGHT
+    n_points: int = N_POINTS
+    rate_hz: float = RATE_HZ
+    alpha: float = ALPHA
+    bottle_radius: float = BOTTLE_RADIUS
+    tool_radius: float = TOOL_RADIUS
+
+    @property
+    def scale(self) -> float:
+        return 1.0 / len(self.arms)
+
+    @property
+    def clearance(self) -> float:
+        """Distance from a bottle centre below which the tool disc knocks it (bottle + tool radius)."""
+        return self.bottle_radius + self.tool_radius
+
+    def arm(self, name: str) -> ArmTask:
+        for a in self.arms:
+            if a.arm == name:
+                return a
+        raise KeyError(f"task {self.name!r} has no arm {name!r} (arms: {', '.join(a.arm for a in self.arms)})")
+
+
+SINGLE = Task(
+    "single",
+    (ArmTask("arm1", (0.5, 0.4), (0.5, -0.4), {"C1": (0.5, 0.0), "D1": (0.5, -0.2)}),),
+)
+DUAL = Task(
+    "dual",
+    (
+        ArmTask("arm1", (0.5, 0.4), (0.5, -0.4), {"C1": (0.5, 0.0), "D1": (0.5, -0.2)}),
+        # Arm 2 faces arm 1 across the table: its frame is arm 1's turned 180° about z, so a hand
+        # displacement that moves arm 1 by (dx, dy) moves arm 2 by (−dx, −dy) in arm 2's own frame.
+        ArmTask(
+            "arm2", (0.5, -0.4), (0.5, 0.4), {"C2": (0.5, 0.0), "D2": (0.5, 0.2)},
+            camera_to_robot=np.diag([-1.0, -1.0, 1.0]) @ CAMERA_TO_ROBOT,
+        ),
+    ),
+)
+TASKS: dict[str, Task] = {"single": SINGLE, "dual": DUAL}
+
+
+def task(name: str) -> Task:
+    try:
+        return TASKS[name]
+    except KeyError:
+        raise KeyError(f"unknown task {name!r} (known: {', '.join(TASKS)})") from None
