@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import contextlib
-import json
-import os
-import tempfile
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 from wamrt.errors import WamrtError
+from wamrt.files import atomic_write_json
 
 
 def percentiles(samples_us: list[float]) -> dict[str, float]:
@@ -36,17 +33,5 @@ def version_of(dist: str) -> str | None:
 
 
 def write_json(doc: dict[str, Any], out: str) -> Path:
-    """Write *doc* to *out* atomically (temp file in the same directory, then ``os.replace``)."""
-    path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(doc, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    return path
+    """Write *doc* to *out* atomically (see :mod:`wamrt.files`)."""
+    return atomic_write_json(out, doc)
