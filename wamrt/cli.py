@@ -148,7 +148,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     bench = importlib.import_module(f"wamrt.bench.{args.what}")
     out = args.out or f"bench/results/{args.what}.json"
-    return int(bench.main(count=args.count, seconds=args.seconds, out=out))
+    kwargs = {"seconds": args.seconds} if args.seconds is not None else {}
+    return int(bench.main(count=args.count, out=out, **kwargs))
 
 
 def _arm_spec(spec: str) -> ArmConfig:
@@ -188,7 +189,10 @@ def emulate_config(cfg: Config, args: argparse.Namespace) -> Config:
     listen = args.listen or ["tcp/127.0.0.1:7448"]
     connect = [e for e in (args.connect or tool_endpoints(cfg.zenoh)) if e not in listen]  # not itself
     zenoh_cfg = msgspec.structs.replace(cfg.zenoh, mode="peer", listen=listen, connect=connect)
-    return msgspec.structs.replace(cfg, zenoh=zenoh_cfg, arms=arms, nodes=nodes)
+    runtime = cfg.runtime
+    if runtime.switch_interval_s is None:  # physics, CAN server and asyncio share the GIL (runtime.md §7)
+        runtime = msgspec.structs.replace(runtime, switch_interval_s=float(os.environ.get("WAMRT_EMU_SI", 2e-4)))
+    return msgspec.structs.replace(cfg, zenoh=zenoh_cfg, arms=arms, nodes=nodes, runtime=runtime)
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
@@ -294,9 +298,9 @@ def build_parser() -> argparse.ArgumentParser:
     show.set_defaults(func=cmd_config_show)
 
     bench = sub.add_parser("bench", help="run a benchmark, print its figures and write JSON")
-    bench.add_argument("what", choices=["bus", "emulator", "physics"])
+    bench.add_argument("what", choices=["bus", "emulator", "physics", "loop"])
     bench.add_argument("--count", type=int, default=5000, help="round trips to time")
-    bench.add_argument("--seconds", type=float, default=3.0, help="duration of the throughput run")
+    bench.add_argument("--seconds", type=float, help="duration of the timed run (default: 3 s; loop: 60 s)")
     bench.add_argument("--out", help="JSON output file (default bench/results/WHAT.json)")
     bench.set_defaults(func=cmd_bench)
 
@@ -313,7 +317,8 @@ def build_parser() -> argparse.ArgumentParser:
     emulate.set_defaults(func=cmd_emulate)
 
     pendant = sub.add_parser("pendant", help="press a pendant button on an emulated arm")
-    pendant.add_argument("action", choices=["idle", "activate", "estop", "release"])
+    pendant.add_argument("action", choices=["idle", "activate", "estop", "release", "home"],
+                         help="a pendant button; home: put the (idle) emulated arm back at home by hand")
     pendant.add_argument("--arm", help="arm name (default: the config's first arm, or arm1)")
     tool(pendant)
     pendant.set_defaults(func=cmd_pendant)

@@ -120,7 +120,7 @@ class Ping(Message):
 # -- arm messages ----------------------------------------------------------------------------------
 
 SafetyModeName = Literal["ESTOP", "IDLE", "ACTIVE"]
-PendantAction = Literal["idle", "activate", "estop", "release"]
+PendantAction = Literal["idle", "activate", "estop", "release", "home"]  # home: the emulator's arm, by hand
 
 
 class SafetyStatus(Message):
@@ -193,6 +193,7 @@ class ArmState(Message):
     tool: list[float] = []  # tool plate, robot frame
     stale_target: bool = False
     fault: str | None = None
+    fault_at: float | None = None  # wall-clock time the loop faulted (time.time())
     message: str = ""
     loop: dict[str, float] = {}
     seq: int = 0

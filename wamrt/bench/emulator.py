@@ -125,10 +125,17 @@ def in_process() -> Iterator[can.BusABC]:
 @contextlib.contextmanager
 def across_processes() -> Iterator[can.BusABC]:
     """``wamrt emulate`` in a child process; this process connects with python-can's socketcand client."""
+    with emulator_process() as (bus, _endpoint):
+        yield bus
+
+
+@contextlib.contextmanager
+def emulator_process(*args: str) -> Iterator[tuple[can.BusABC, str]]:
+    """``wamrt emulate *args`` in a child process: a socketcand client bus to it and its zenoh endpoint."""
     can_port, zenoh_port = free_loopback_port(), free_loopback_port()
     child = subprocess.Popen(
         [sys.executable, "-m", "wamrt", "emulate", "--port", str(can_port), "--listen",
-         f"tcp/127.0.0.1:{zenoh_port}", "--connect", f"tcp/127.0.0.1:{zenoh_port}"],
+         f"tcp/127.0.0.1:{zenoh_port}", "--connect", f"tcp/127.0.0.1:{zenoh_port}", *args],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
     )  # fmt: skip
     bus = None
@@ -142,7 +149,7 @@ def across_processes() -> Iterator[can.BusABC]:
                 raise WamrtError(f"wamrt emulate did not start: {err.strip()[-500:]}")
             time.sleep(0.05)
         bus = can.Bus(interface="socketcand", channel="can0", host="127.0.0.1", port=can_port, tcp_tune=True)
-        yield bus
+        yield bus, f"tcp/127.0.0.1:{zenoh_port}"
     finally:
         if bus is not None:
             bus.shutdown()

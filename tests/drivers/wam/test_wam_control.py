@@ -115,6 +115,16 @@ def test_attractor_respects_the_velocity_limit_and_still_does_not_overshoot():
     assert np.isclose(np.abs(pds[:, 0]).max(), 1.0)  # the limit is reached (the clip is active)
     np.testing.assert_allclose(ps[-1], goal, atol=1e-6)
     assert ((ps - goal) * np.sign(READY - goal)).min() >= 0.0
+    _, pds_free = run_attractor(READY, goal, 8000, vmax=vmax, amax=None)
+    assert np.diff(np.abs(pds), axis=0).max() <= ctl.ATTRACTOR_AMAX * DT + 1e-12  # speeds up at ≤ amax
+    assert np.abs(np.diff(pds, axis=0)).max() <= 1.05 * ctl.ATTRACTOR_AMAX * DT  # the last step may brake more
+    assert np.abs(np.diff(pds_free, axis=0)).max() > 10 * ctl.ATTRACTOR_AMAX * DT  # eq. 1 alone is not
+
+
+def test_attractor_without_acceleration_limit_never_overshoots():
+    goal = READY + np.array([1.0, -0.8, 1.5, 0.9, -1.5, 1.0, 1.5])
+    ps, _ = run_attractor(READY, goal, 8000, vmax=np.array([1.0, 0.5, 1.0, 0.8, 2.0, 2.0, 0.3]), amax=None)
+    assert ((ps - goal) * np.sign(READY - goal)).min() >= 0.0
 
 
 def test_goal_jump_gives_no_reference_jump():

@@ -1,36 +1,76 @@
-"""The WAM driver node against ``wamrt emulate`` in its own process, over the socketcand server."""
+"""The WAM driver node in real time against ``wamrt emulate`` (MuJoCo) in its own process, over the
+socketcand server: the daemon's shape (the driver next to asyncio and zenoh in this process)."""
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import signal
 import time
+from collections.abc import AsyncIterator
 
 import numpy as np
-import pytest
 from conftest import free_port
 
 from wamrt import keys
-from wamrt.bus import Bus
-from wamrt.config import Config, NodeConfig, ZenohConfig
-from wamrt.messages import ArmState, DirectionalPoint, PendantCommand, SafetyStatus
+from wamrt.bus import Bus, Subscription
+from wamrt.config import Config, NodeConfig, RuntimeConfig, ZenohConfig
+from wamrt.messages import ArmCommand, ArmState, DirectionalPoint, PendantCommand, SafetyStatus
 from wamrt.runtime import Runtime
 from wamrt.session import tool_config
 
+RIG = "emu"
+TARGET = np.array([0.45, 0.3, 0.15])  # robot frame, task height, clear of the bottles
 
-@pytest.mark.skip(
-    reason="issue 5 is open: in real time across processes the loop sees 10-20 ms stalls and the light "
-    "wrist (J5-J7) loses stability on the way to the target; start-up, hold and fault detection work here, "
-    "the lock-stepped in-process tests cover the rest"
-)
-async def test_driver_node_across_processes(start_daemon) -> None:
-    can_port = free_port()
-    emu = start_daemon(command=("emulate", "--port", str(can_port)), rig="emu")
+
+class Driver:
+    def __init__(self, bus: Bus, states: Subscription[ArmState]) -> None:
+        self.bus = bus
+        self.states = states
+
+    async def state(self) -> ArmState:
+        self.states.latest()  # drop what is queued: the next one is fresh
+        return (await self.states.recv(timeout=5)).msg
+
+    async def until(self, what, timeout: float) -> ArmState:  # type: ignore[no-untyped-def]
+        async with asyncio.timeout(timeout):
+            while not what(s := await self.state()):
+                pass
+        return s
+
+    async def pendant(self, action: str) -> None:
+        key = keys.arm(RIG, "arm1", "pendant")
+        assert await self.bus.get(key, SafetyStatus, payload=PendantCommand(action=action))  # type: ignore[arg-type]
+
+    async def activate(self) -> ArmState:
+        await self.until(lambda s: s.phase == "waiting", 30)  # start-up completed, waiting for Shift-activate
+        await self.pendant("activate")
+        return await self.until(lambda s: s.safety == "ACTIVE", 5)
+
+    async def stream(self, points: np.ndarray, rate: float = 10.0) -> list[ArmState]:
+        """Directional points at *rate* Hz; the arm's state after each."""
+        pub = self.bus.publisher(keys.arm(RIG, "arm1", "target"), DirectionalPoint)
+        out = []
+        try:
+            for i, p in enumerate(points):
+                pub.put(DirectionalPoint(x=float(p[0]), y=float(p[1]), z=float(p[2]), seq=i))
+                await asyncio.sleep(1.0 / rate)
+                s = await self.state()
+                assert s.fault is None and s.safety == "ACTIVE", (s.fault, s.message, s.loop)
+                out.append(s)
+        finally:
+            pub.close()
+        return out
+
+
+@contextlib.asynccontextmanager
+async def driver_against(emu_endpoint: str, can_port: int) -> AsyncIterator[Driver]:
     cfg = Config(
-        rig="emu",
-        zenoh=ZenohConfig(listen=[f"tcp/127.0.0.1:{free_port()}"], connect=[emu.endpoint]),
+        rig=RIG,
+        zenoh=ZenohConfig(listen=[f"tcp/127.0.0.1:{free_port()}"], connect=[emu_endpoint]),
+        runtime=RuntimeConfig(switch_interval_s=5e-4),
         nodes=[NodeConfig(name="wam-arm1", kind="wam", options={
-            "arm": "arm1", "wake_settle_s": 0.2,
+            "arm": "arm1", "wake_settle_s": 0.3, "fifo_priority": 80,  # SCHED_FIFO where permitted
             "can": {"interface": "socketcand", "channel": "can0", "options": {"port": can_port}}})],
     )  # fmt: skip
     rt = Runtime(cfg)
@@ -39,42 +79,76 @@ async def test_driver_node_across_processes(start_daemon) -> None:
         async with asyncio.timeout(20):
             await rt.ready.wait()
         async with await Bus.open(tool_config(cfg.zenoh)) as bus:
-            states = bus.subscribe(keys.arm("emu", "arm1", "state"), ArmState, maxsize=4)
-
-            async def state() -> ArmState:
-                states.latest()
-                return (await states.recv(timeout=5)).msg
-
-            async with asyncio.timeout(20):  # start-up completes; the loop waits for Shift-activate
-                while (s := await state()).phase != "waiting":
-                    pass
-            await bus.get(keys.arm("emu", "arm1", "pendant"), SafetyStatus, payload=PendantCommand(action="activate"))
-            async with asyncio.timeout(5):
-                while (s := await state()).safety != "ACTIVE":
-                    pass
-            await asyncio.sleep(0.5)  # the wrist sagged while idle (braked): the loop takes it back first
-            q0 = np.array((await state()).q)
-            await asyncio.sleep(0.5)
-            assert np.abs(np.array((await state()).q) - q0).max() < 0.01  # holds against gravity
-            pub = bus.publisher(keys.arm("emu", "arm1", "target"), DirectionalPoint)
-            target = np.array([0.5, 0.0, 0.15])
-            deadline = time.monotonic() + 20
-            while True:  # a 10 Hz stream of directional points
-                pub.put(DirectionalPoint(x=float(target[0]), y=float(target[1]), z=float(target[2])))
-                await asyncio.sleep(0.1)
-                s = await state()
-                assert s.fault is None and s.safety == "ACTIVE", s
-                if np.linalg.norm(np.array(s.tool) - target) < 0.005:
-                    break
-                assert time.monotonic() < deadline, f"tool at {s.tool}"
-            # the emulator dies mid-loop: the driver stops commanding and reports it
-            emu.proc.send_signal(signal.SIGKILL)
-            killed = time.monotonic()
-            async with asyncio.timeout(5):
-                while (s := await state()).fault is None:
-                    pass
-            assert time.monotonic() - killed < 1.0  # reported (the loop itself faults within 100 ms)
-            assert s.phase == "faulted"
+            yield Driver(bus, bus.subscribe(keys.arm(RIG, "arm1", "state"), ArmState, maxsize=4))
     finally:
         rt.request_stop("test")
         await task
+
+
+def emulator(start_daemon):  # type: ignore[no-untyped-def]
+    can_port = free_port()
+    return start_daemon(command=("emulate", "--port", str(can_port)), rig=RIG), can_port
+
+
+@contextlib.contextmanager
+def emulator_log_on_failure(emu):  # type: ignore[no-untyped-def]
+    try:
+        yield
+    except AssertionError as err:
+        emu.proc.send_signal(signal.SIGTERM)
+        lines = [x for x in emu.stderr().splitlines() if "wamrt.emulator" in x]
+        raise AssertionError(f"{err}\nemulator log:\n" + "\n".join(lines[-10:])) from None
+
+
+async def test_start_up_hold_target_stream_and_estop_recovery(start_daemon) -> None:
+    emu, can_port = emulator(start_daemon)
+    with emulator_log_on_failure(emu):
+        await start_up_hold_target_stream_and_estop_recovery(emu, can_port)
+
+
+async def start_up_hold_target_stream_and_estop_recovery(emu, can_port: int) -> None:  # type: ignore[no-untyped-def]
+    async with driver_against(emu.endpoint, can_port) as drv:
+        await drv.activate()
+        await asyncio.sleep(0.5)  # the wrist sagged while braked: the loop takes it back first
+        q0 = np.array((await drv.state()).q)
+        await asyncio.sleep(1.0)
+        s = await drv.state()
+        assert np.abs(np.array(s.q) - q0).max() < 0.01, "holds against gravity"
+        assert s.loop["cycles"] > 0 and s.loop["period_p50_ms"] > 0
+
+        states = await drv.stream(np.tile(TARGET, (150, 1)))  # a Cartesian target, streamed for 15 s
+        errors = [np.linalg.norm(np.array(x.tool) - TARGET) for x in states]
+        assert min(errors[-20:]) < 0.005, f"within 5 mm (as the driver's encoders see it): {errors[-5:]}"
+
+        # a 10 Hz stream along the task line, shifted clear of the bottles (x = 0.62 m), y from 0.3 to -0.3
+        line = np.column_stack([np.full(60, 0.62), np.linspace(0.3, -0.3, 60), np.full(60, 0.15)])
+        approach = await drv.stream(np.tile(line[0], (40, 1)))
+        assert np.linalg.norm(np.array(approach[-1].tool) - line[0]) < 0.01
+        followed = await drv.stream(line)
+        lag = [np.linalg.norm(np.array(x.tool)[:2] - p[:2]) for x, p in zip(followed, line, strict=True)]
+        assert np.median(lag) < 0.05, f"follows the stream (median lag {np.median(lag):.3f} m)"
+        assert max(abs(x.tool[2] - 0.15) for x in followed) < 0.02  # at the task height all along
+
+        await drv.pendant("estop")  # E-stop: reported, the loop stops applying torques
+        s = await drv.until(lambda s: s.safety == "ESTOP", 5)
+        assert "E-stop" in s.message or "E-stop" in (s.fault or ""), (s.message, s.fault)
+        for action in ("release", "home", "idle"):  # recovery: release the button, arm home by hand, Shift-idle
+            await drv.pendant(action)
+        replies = await drv.bus.get(keys.arm(RIG, "arm1", "command"), ArmState,
+                                    payload=ArmCommand(action="recover"), timeout=30)  # fmt: skip
+        assert replies and replies[0].msg is not None, replies
+        await drv.activate()
+        s = await drv.until(lambda s: s.safety == "ACTIVE" and s.fault is None, 5)
+        assert s.mode == "hold"
+
+
+async def test_emulator_killed_mid_loop_faults_within_100_ms(start_daemon) -> None:
+    emu, can_port = emulator(start_daemon)
+    async with driver_against(emu.endpoint, can_port) as drv:
+        await drv.activate()
+        await asyncio.sleep(0.5)
+        killed_at = time.time()
+        emu.proc.send_signal(signal.SIGKILL)
+        s = await drv.until(lambda s: s.fault is not None, 5)
+        assert s.phase == "faulted" and s.tau == [0.0] * 7, s  # stopped commanding
+        assert s.fault_at is not None and s.fault_at - killed_at <= 0.1 + 0.01, (s.fault, s.fault_at - killed_at)

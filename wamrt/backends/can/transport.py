@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import socket
 from typing import Any
@@ -13,6 +14,17 @@ from wamrt.errors import WamrtError
 
 SOCKETCAND_PORT = 29536
 CONNECT_TIMEOUT = 2.0
+
+
+class _PartialReadFilter(logging.Filter):
+    """python-can's socketcand client warns whenever a TCP read ends inside a frame, which on a stream is
+    normal (it keeps the rest and waits): at 3,500 frames/s that floods the log. Real losses still show."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith("Got incomplete message")
+
+
+logging.getLogger("can.interfaces.socketcand.socketcand").addFilter(_PartialReadFilter())
 
 
 def _describe(cfg: CanConfig) -> str:

@@ -25,6 +25,7 @@ from wamrt.drivers.puck.ids import SAFETY_ID, decode_id
 from wamrt.drivers.puck.pendant import PendantState
 from wamrt.drivers.puck.properties import SafetyMode
 from wamrt.drivers.puck.units import Model, Transforms, dof
+from wamrt.drivers.wam_params import arm_params
 
 log = logging.getLogger("wamrt.emulator")
 
@@ -131,18 +132,25 @@ class EmulatedArm:
 
     # -- pendant and fault injection --------------------------------------------------------------------
     def pendant(self, action: str) -> None:
-        """``idle``, ``activate``, ``estop`` or ``release``, as an operator on the pendant."""
+        """``idle``, ``activate``, ``estop`` or ``release``, as an operator on the pendant; and ``home``: the
+        operator pushes the unpowered arm back to its home pose by hand (libbarrett's E-stop recovery)."""
         actions = {
             "idle": self.safety.press_idle,
             "activate": self.safety.press_activate,
             "estop": self.safety.estop,
             "release": self.safety.release_estop,
+            "home": self._put_home,
         }
         if action not in actions:
             raise ValueError(f"unknown pendant action {action!r} (choose from {', '.join(actions)})")
         with self._lock:
             self._advance()
             actions[action]()
+
+    def _put_home(self) -> None:
+        if self.mode == SafetyMode.ACTIVE:
+            raise ValueError("the arm is active: press Shift+Idle (or E-stop) before moving it by hand")
+        self.plant.set_joint_positions(arm_params(self.model).home[: self.dof])
 
     def set_bus_voltage(self, volts: int) -> None:
         with self._lock:

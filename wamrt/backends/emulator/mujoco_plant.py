@@ -50,6 +50,11 @@ class MujocoScene:
     def time(self) -> float:
         return float(self.data.time)
 
+    @property
+    def carry(self) -> float:
+        """Real time that :meth:`advance` received but has not stepped yet (less than one timestep)."""
+        return self._carry
+
     def step(self, n: int = 1) -> None:
         """Advance *n* physics steps (lock-step / faster than real time)."""
         with self.lock:
@@ -155,7 +160,12 @@ class MujocoArmPlant(Plant):
             self.scene.advance(dt)
 
     def motor_angles(self) -> Array:
-        return self._j2mp @ self.joint_positions()
+        """What the encoders read *now*: the last physics step's positions carried forward by the time
+        since that step (up to one timestep), so a request between steps is not answered with a sample
+        up to 1 ms old: a 2 ms control loop would read that jitter as ±50 % velocity noise."""
+        with self.scene.lock:
+            q = self.scene.data.qpos[self._qadr] + self.scene.data.qvel[self._dadr] * self.scene.carry
+        return self._j2mp @ q
 
     def joint_positions(self) -> Array:
         with self.scene.lock:

@@ -21,7 +21,7 @@ from msgspec import Meta
 from wamrt import keys
 from wamrt.backends.can.hub import CanHub
 from wamrt.backends.can.recording import HubRecorder
-from wamrt.backends.can.socketcand import SocketcandServer
+from wamrt.backends.can.socketcand import ThreadedSocketcandServer
 from wamrt.backends.can.transport import open_bus
 from wamrt.backends.emulator.arm import EmulatedArm
 from wamrt.backends.emulator.link import BusLink, HubLink
@@ -129,10 +129,12 @@ class EmulatorNode(Node):
         )
         if o.log and o.interface != "socketcand":
             raise WamrtError(f"log: recording is done on the socketcand hub; on {o.interface} use can.logger")
-        self.server: SocketcandServer | None = None
+        # The server gets its own thread and event loop: frames from the driver must not queue behind this
+        # process's zenoh and asyncio work (runtime.md §7: the socketcand server embedded, on its own).
+        self.server: ThreadedSocketcandServer | None = None
         self.can_bus = None
         if o.interface == "socketcand":
-            self.server = SocketcandServer(o.host, o.port, {o.channel: self.hub})
+            self.server = ThreadedSocketcandServer(o.host, o.port, {o.channel: self.hub})
         else:
             self.can_bus = open_bus(CanConfig(interface=o.interface, channel=o.channel, options=o.can_options))
         self.recorder = HubRecorder(self.hub, o.log) if o.log else None
@@ -143,7 +145,7 @@ class EmulatorNode(Node):
     async def start(self) -> None:
         o: EmulatorOptions = self.ctx.options  # type: ignore[assignment]
         if self.server is not None:
-            await self.server.start()
+            await asyncio.to_thread(self.server.start)
             self.link: HubLink | BusLink = HubLink(self.arm, self.hub)
             where = f"socketcand {o.host}:{self.server.port}"
         else:
@@ -227,7 +229,7 @@ class EmulatorNode(Node):
             self._scene_key = None
         server = getattr(self, "server", None)
         if server is not None:
-            await server.close()
+            await asyncio.to_thread(server.stop)
         if getattr(self, "can_bus", None) is not None:
             self.can_bus.shutdown()  # type: ignore[union-attr]
         for item in (

@@ -32,6 +32,10 @@ CONTROL_SIGNAL_LIMIT_7W = (25.0, 20.0, 15.0, 15.0, 5.0, 5.0, 5.0)
 VELOCITY_FILTER_OMEGA = 180.0  # libbarrett joint_velocity_filter low-pass [rad/s] (§2.7)
 ATTRACTOR_KP = 25.0  # eq. 1 stiffness [s⁻²]: ω = 5 rad/s
 ATTRACTOR_VMAX = 1.0  # joint-reference speed limit [rad/s] (IRI MoveIt's 1.0 rad/s, §2.4)
+# Joint-reference acceleration limit [rad/s²]. Eq. 1 alone starts a 1.5 rad move with Kp·Δq ≈ 37 rad/s²:
+# from home that throws J2 against its 40 N·m limit and J4 into its stop, and the wrist rings (seen on the
+# emulated arm in real time). 2 rad/s² still follows a hand moving the tool at 0.25 m/s within ~0.2 s.
+ATTRACTOR_AMAX = 2.0
 LIMIT_MARGIN = math.radians(5.0)  # soft joint limits: the hard ones minus 5° (§2.3, §7)
 MOVE_VMAX = 0.5  # libbarrett moveTo joint-space defaults [rad/s], [rad/s²] (§2.4)
 MOVE_AMAX = 0.5
@@ -127,12 +131,15 @@ def attractor_step(
     kd: ArrayLike | None = None,
     *,
     vmax: ArrayLike = ATTRACTOR_VMAX,
+    amax: ArrayLike | None = ATTRACTOR_AMAX,
     limits: tuple[ArrayLike, ArrayLike] | None = None,
 ) -> tuple[Array, Array]:
     """One semi-implicit Euler step of the joint reference's attractor ``p̈ = Kp·(g − p) − Kd·ṗ`` (eq. 1).
 
     ``ṗ ← ṗ + dt·p̈``, clipped to ±*vmax* per joint, then ``p ← p + dt·ṗ``: p moves at most ``vmax·dt``
-    per step, so a jump of the goal never makes the reference jump. ``kd=None`` is critical damping of
+    per step, so a jump of the goal never makes the reference jump. With *amax*, p̈ is clipped to ±amax
+    and ṗ to ``√(2·amax·|g − p|)`` too, the speed from which the reference can still stop at the goal, and
+    to ``|g − p|/dt``, so a step never passes the goal. ``kd=None`` is critical damping of
     the discrete system, ``Kd = 2·√Kp − dt·Kp`` (a double pole at ``1 − dt·√Kp``; → 2·√Kp as dt → 0),
     so a step from rest never overshoots (needs ``dt·√Kp < 1``). p is clipped to *limits* (default
     :func:`soft_limits` for n = 7 or 4 joints) and ṗ zeroed where clipped; a joint already outside them
@@ -147,7 +154,14 @@ def attractor_step(
         limits = soft_limits("wam4" if p.shape[-1] == 4 else "wam7w")
     lo = np.minimum(np.asarray(limits[0], dtype=float), p)
     hi = np.maximum(np.asarray(limits[1], dtype=float), p)
-    pd_new = np.clip(pd + dt * (kp * (goal - p) - kd * pd), -vmax, vmax)
+    acc = kp * (goal - p) - kd * pd  # eq. 1
+    if amax is not None:
+        amax = np.asarray(amax, dtype=float)
+        acc = np.clip(acc, -amax, amax)
+        e = np.abs(goal - p)
+        h = 0.5 * amax * dt  # braking distance of discrete steps from speed v: v²/(2·amax) + v·dt/2
+        vmax = np.minimum(vmax, np.minimum(np.sqrt(h * h + 2.0 * amax * e) - h, e / dt))
+    pd_new = np.clip(pd + dt * acc, -vmax, vmax)
     p_free = p + dt * pd_new
     p_new = np.clip(p_free, lo, hi)
     return p_new, np.where(p_new != p_free, 0.0, pd_new)

@@ -75,7 +75,10 @@ class ArmController:
         clamped_point, clamped = control.clamp_to_workspace(np.asarray(point, dtype=float), self.workspace)
         with self._lock:
             q_now = self.last_q if self.last_q is not None else self.home
-            goal, ok = control.goal_from_point(clamped_point, self.model, q_now, self._goal)
+            previous = self._goal
+        # IK outside the lock: the loop thread takes it every cycle and must never wait for a solver.
+        goal, ok = control.goal_from_point(clamped_point, self.model, q_now, previous)
+        with self._lock:
             if ok:
                 self._goal = goal
                 self._target_stamp = self._clock()

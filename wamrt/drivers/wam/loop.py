@@ -40,6 +40,7 @@ class Controller(Protocol):
 
 @dataclass
 class LoopStats:
+    nominal: float = 0.002  # the loop's period [s]
     cycles: int = 0
     overruns: int = 0
     missed_cycles: int = 0  # cycles without every reply (torques skipped)
@@ -59,6 +60,11 @@ class LoopStats:
             "period_p50_ms": pct(self.periods, 50) * 1e3,
             "period_p99_ms": pct(self.periods, 99) * 1e3,
             "period_max_ms": (max(self.periods) if self.periods else 0.0) * 1e3,
+            "period_error_p99_ms": (
+                float(np.percentile(np.abs(np.fromiter(self.periods, float) - self.nominal), 99)) * 1e3
+                if self.periods else 0.0
+            ),
+            "overrun_fraction": self.overruns / self.cycles if self.cycles else 0.0,
             "latency_p50_ms": pct(self.latencies, 50) * 1e3,
             "latency_p99_ms": pct(self.latencies, 99) * 1e3,
             "cpu_share": self.cpu_s / self.wall_s if self.wall_s else 0.0,
@@ -109,9 +115,10 @@ class ControlLoop:
         self.fifo_priority = fifo_priority
         self.spin = spin
         self.on_event = on_event or (lambda kind, text: log.info("%s: %s", kind, text))
-        self.stats = LoopStats()
+        self.stats = LoopStats(nominal=period)
         self.safety = SafetyMode.IDLE
         self.fault: str | None = None
+        self.fault_at: float | None = None  # wall-clock time (time.time()) of the fault
         self._n = info.dof
         self._ids = {pb.position_id(i) for i in range(1, self._n + 1)}
         self._order = [pb.position_id(i) for i in range(1, self._n + 1)]
@@ -208,7 +215,9 @@ class ControlLoop:
         return got_all
 
     def _positions(self, reply_deadline: float) -> tuple[np.ndarray, bool, float]:
-        for i in self._ids:  # a reply that came after last cycle's deadline must not pass for this one
+        while self.pb.pump(0.0):  # a reply that came after last cycle's deadline must not pass for this one
+            pass
+        for i in self._ids:
             self.pb.buffers[i].clear()
         sent = time.monotonic()
         self.pb.request_positions(self.info.p_id)
@@ -256,7 +265,9 @@ class ControlLoop:
 
     def _fault(self, why: str) -> None:
         """Stop commanding: zero torques, ask the safety module to idle the arm, report."""
-        self.fault = why
+        if self.safety == SafetyMode.ESTOP and not why.startswith("E-stop"):
+            why = f"E-stop: {why}"  # the pucks lost power with the motors
+        self.fault, self.fault_at = why, time.time()
         try:
             self._send_torques(np.zeros(self._n))
             self.pb.send(SAFETY_ID, frames.encode_set(self._sm_mode_pid, int(SafetyMode.IDLE)))

@@ -143,7 +143,8 @@ class WamNode(Node):
         return ArmState(
             arm=o.arm, phase=phase, safety=s.safety.name, mode=self.controller.mode,  # type: ignore[arg-type]
             q=s.q.round(5).tolist(), qd=s.qd.round(4).tolist(), tau=s.tau.round(3).tolist(),
-            tool=tool.round(5).tolist(), stale_target=self.controller.stale, fault=s.fault, message=self.message,
+            tool=tool.round(5).tolist(), stale_target=self.controller.stale, fault=s.fault,
+            fault_at=self.loop.fault_at, message=self.message,
             loop=self._loop_stats(), seq=self._seq, stamp=time.time(),
         )  # fmt: skip
 

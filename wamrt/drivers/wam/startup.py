@@ -232,14 +232,28 @@ def set_limits(pb: PuckBus, sm: RemotePuck, cfg: StartupConfig) -> None:
         pb.set_blocking(sm, "TL1", math.floor(0.9 * cfg.torque_fault_nm * DEFAULT_IPNM))
 
 
+def find_arm(pb: PuckBus, window: float, say: Report, tries: int = 3) -> tuple[dict[int, RemotePuck], RemotePuck]:
+    """Enumerate and check the arm; an incomplete answer (a reply later than the window on a busy host) is
+    enumerated again with twice the window, up to *tries* passes; the last pass's error is raised."""
+    for attempt in range(tries):
+        try:
+            return arm_pucks(enumerate_nodes(pb, window * 2**attempt))
+        except StartupError as err:
+            if attempt == tries - 1:
+                raise
+            wider = window * 2 ** (attempt + 1)
+            say(f"enumeration incomplete ({err}); enumerating again with a {wider * 1e3:g} ms window")
+            pb.drain()
+    raise AssertionError("unreachable")
+
+
 def start_up(pb: PuckBus, cfg: StartupConfig | None = None, report: Report | None = None) -> ArmInfo:
     """Steps 2-10 of §10; the control loop (step 11) starts afterwards and waits for Shift-activate."""
     cfg = cfg or StartupConfig()
     say = report or (lambda text: log.info("%s", text))
     wait_for_bus(pb)
     pb.drain()
-    found = enumerate_nodes(pb, cfg.enumerate_window_s)
-    pucks, sm = arm_pucks(found)
+    pucks, sm = find_arm(pb, cfg.enumerate_window_s, say)
     if sm.table.kind is not PuckType.SAFETY:
         raise StartupError(f"safety module STAT {sm.stat}: expected 2 (ready)")
     say(f"found {len(pucks)} arm pucks (VERS {sorted({p.vers for p in pucks.values()})}) and the safety module")
