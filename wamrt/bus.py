@@ -182,6 +182,12 @@ class Subscription(_Sink[M]):
             item = self._buf.popleft()
         return item
 
+    def drain(self) -> list[Received[M]]:
+        """Every buffered message, oldest first, without waiting."""
+        items = list(self._buf)
+        self._buf.clear()
+        return items
+
     def pending(self) -> int:
         return len(self._buf)
 

@@ -255,3 +255,71 @@ class GestureEvent(Message):
     frame: int
     stamp: float
     user: int = 1
+
+
+# -- intervention and trajectories -------------------------------------------------------------------
+
+InterventionPhase = Literal["idle", "execute", "posture", "follow", "connect", "done"]
+TrajectorySource = Literal["user", "synthetic", "learned", "al_rollout", "nominal"]
+
+
+class InterventionState(Message):
+    """The intervention FSM, on ``wamrt/{rig}/intervention/state`` (on change and at 10 Hz)."""
+
+    phase: InterventionPhase
+    task: str = "single"
+    index: int = -1  # last point executed
+    points: int = 0  # length of the trajectory being played
+    cut: int | None = None  # I_cut
+    connect: int | None = None  # I_con
+    holding: bool = False  # FOLLOW holds: hands lost or low confidence
+    hold_reason: str = ""
+    trajectory: str | None = None  # id of the trajectory being played
+    sample: str | None = None  # id of the stored sample, once written
+    seq: int = 0
+    stamp: float = 0.0
+
+
+class TrajectoryArm(msgspec.Struct, kw_only=True):
+    """One arm's part of a trajectory record: robot-frame (x, y, z) points at 10 Hz."""
+
+    points: list[list[float]]
+    original: list[list[float]] = []  # for samples: the trajectory the robot was playing
+    cut: int | None = None
+    connect: int | None = None
+
+
+class TrajectoryRecord(Message):
+    """A stored trajectory: a user's corrected sample, or a learned result (``wamrt/{rig}/trajectories/**``).
+
+    The same Struct is the file on disk (``<state>/trajectories/<id>.json``) and the zenoh payload."""
+
+    id: str
+    kind: Literal["sample", "learned", "nominal"]
+    source: TrajectorySource
+    task: str = "single"
+    created: float = 0.0  # time.time()
+    arms: dict[str, TrajectoryArm] = {}
+    reward: float | None = None
+    path_length: float | None = None
+    knocked: list[str] | None = None  # bottles knocked, as the emulator measured them (None: not measured)
+    method: str | None = None  # for learned trajectories: HGL, AL, HGAL
+    parents: list[str] = []  # the samples a learned trajectory came from
+    note: str = ""
+
+
+class TrajectorySummary(msgspec.Struct, kw_only=True):
+    id: str
+    kind: str
+    source: str
+    task: str
+    created: float
+    reward: float | None = None
+    knocked: int | None = None
+    method: str | None = None
+
+
+class TrajectoryList(Message):
+    """The store's answer to ``wamrt/{rig}/trajectories/list``."""
+
+    items: list[TrajectorySummary] = []

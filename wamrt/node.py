@@ -34,6 +34,8 @@ BUILTIN_KINDS: dict[str, str] = {
     "system": "wamrt.nodes.system:SystemNode",
     "emulator": "wamrt.backends.emulator.service:EmulatorNode",
     "wam": "wamrt.drivers.wam.node:WamNode",
+    "intervention": "wamrt.intervention.node:InterventionNode",
+    "trajectories": "wamrt.intervention.node:TrajectoriesNode",
 }
 
 

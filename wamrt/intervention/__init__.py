@@ -1,0 +1,1 @@
+"""The intervention state machine (Algorithm 1), trajectory execution and the durable trajectory store."""

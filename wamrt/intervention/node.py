@@ -1,0 +1,270 @@
+"""The ``intervention`` node (Algorithm 1 between the skeleton source and the WAM drivers) and the
+``trajectories`` node (the durable store, queryable over zenoh).
+
+The intervention node plays a trajectory (the nominal straight line, or a stored one) at 10 Hz on
+``wamrt/{rig}/arm/{arm}/target``, runs :class:`~.fsm.InterventionFSM` on the skeleton frames and gestures,
+publishes ``wamrt/{rig}/intervention/state`` (on change and at 10 Hz), and when a run with an intervention
+ends, stores the three-segment sample with its indices, the tool path the arms really took (from their
+``…/state``), the bottles the emulator saw knocked over and the reward of eq. 5. Commands on
+``wamrt/{rig}/intervention/command``: start [trajectory id], pause, resume, abort.
+
+The trajectories node answers ``wamrt/{rig}/trajectories/list`` (:class:`TrajectoryList`) and
+``wamrt/{rig}/trajectories/get/<id>`` (:class:`TrajectoryRecord`), and ``…/save`` with a record as payload
+(another host's learner saving its result).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from typing import Annotated, Literal
+
+import msgspec
+import numpy as np
+from msgspec import Meta
+
+from wamrt import keys
+from wamrt.bus import Request
+from wamrt.errors import WamrtError
+from wamrt.intervention.fsm import FsmConfig, InterventionFSM
+from wamrt.intervention.store import TrajectoryStore, record_from_sample
+from wamrt.messages import (
+    ArmState,
+    BottleState,
+    DirectionalPoint,
+    GestureEvent,
+    InterventionState,
+    SkeletonFrame,
+    TrajectoryList,
+    TrajectoryRecord,
+)
+from wamrt.node import Node
+from wamrt.task import Task, task
+
+Positive = Annotated[float, Meta(gt=0)]
+
+
+class InterventionCommand(msgspec.Struct, forbid_unknown_fields=True):
+    action: Literal["start", "pause", "resume", "abort"]
+    trajectory: str | None = None  # a stored trajectory's id (start); default: the nominal straight line
+
+
+class InterventionOptions(msgspec.Struct, forbid_unknown_fields=True):
+    task: Literal["single", "dual"] = "single"
+    source: Literal["user", "synthetic"] = "user"  # who corrects: recorded with every sample
+    autostart: bool = False  # start the nominal trajectory once every arm is running
+    posture_s: Positive = 2.0
+    max_speed: Positive = 0.25
+    min_confidence: Annotated[float, Meta(ge=0, le=1)] = 0.5
+    lost_timeout_s: Positive = 0.3
+    arm_timeout_s: Positive = 0.5  # no ArmState for this long: the arm is gone, the run pauses
+    store_dir: str | None = None  # default: the runtime's state directory
+
+
+def path_length(points: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(np.asarray(points), axis=0), axis=1).sum()) if len(points) > 1 else 0.0
+
+
+def reward(t: Task, lengths: list[float], knocked: int) -> float:
+    """Eq. 5: R = −α·D_total − B, both halved for the dual-arm task."""
+    return -t.scale * (t.alpha * sum(lengths) + knocked)
+
+
+def store_root(ctx_config, option: str | None):  # type: ignore[no-untyped-def]
+    return option or str(ctx_config.runtime.resolved_state_dir())
+
+
+class InterventionNode(Node):
+    kind = "intervention"
+    Options = InterventionOptions
+
+    async def configure(self) -> None:
+        o: InterventionOptions = self.ctx.options  # type: ignore[assignment]
+        self.task = task(o.task)
+        self.store = TrajectoryStore(store_root(self.ctx.config, o.store_dir))
+        self.fsm_config = FsmConfig(o.posture_s, o.max_speed, o.min_confidence, o.lost_timeout_s)
+        self.fsm: InterventionFSM | None = None
+        self.paused = False
+        self.trajectory_id: str | None = None
+        self.sample_id: str | None = None
+        self._seq = 0
+        self._tool_path: dict[str, list[np.ndarray]] = {}
+        self._arm_seen: dict[str, float] = {}
+        self._knocked_before: set[str] = set()
+
+    async def start(self) -> None:
+        rig, bus = self.ctx.rig, self.ctx.bus
+        arms = [a.arm for a in self.task.arms]
+        self.targets = {a: bus.publisher(keys.arm(rig, a, "target"), DirectionalPoint) for a in arms}
+        self.state_pub = bus.publisher(keys.intervention(rig), InterventionState)
+        self.frames = bus.subscribe(keys.skeleton(rig, "frame"), SkeletonFrame, maxsize=4)
+        self.gestures = bus.subscribe(keys.skeleton(rig, "gesture"), GestureEvent, maxsize=64)
+        self.arm_states = {a: bus.subscribe(keys.arm(rig, a, "state"), ArmState, maxsize=4) for a in arms}
+        self.bottles = bus.subscribe(f"{keys.rig_prefix(rig)}/scene/bottles", BottleState, maxsize=2)
+        self.commands = bus.queryable(keys.intervention(rig, "command"), InterventionCommand)
+        self._last_bottles: BottleState | None = None
+
+    # -- commands ---------------------------------------------------------------------------------------
+    def begin(self, trajectory: str | None = None) -> None:
+        if trajectory is None:
+            trajs = {a.arm: a.line(self.task.n_points) for a in self.task.arms}
+        else:
+            rec = self.store.load(trajectory)
+            missing = [a.arm for a in self.task.arms if a.arm not in rec.arms]
+            if missing:
+                raise WamrtError(f"trajectory {trajectory} has no points for {', '.join(missing)}")
+            trajs = {a.arm: np.asarray(rec.arms[a.arm].points) for a in self.task.arms}
+        self.fsm = InterventionFSM(self.task, trajs, self.fsm_config)
+        self.fsm.start(time.monotonic())
+        self.trajectory_id, self.sample_id, self.paused = trajectory, None, False
+        self._tool_path = {a.arm: [] for a in self.task.arms}
+        self._knocked_before = set(self._last_bottles.knocked) if self._last_bottles else set()
+        self.log.info("playing %s", trajectory or "the nominal trajectory")
+
+    async def _command(self, req: Request[InterventionCommand]) -> InterventionState:
+        cmd = req.msg
+        assert cmd is not None
+        if cmd.action == "start":
+            self.begin(cmd.trajectory)
+        elif self.fsm is None:
+            raise WamrtError("nothing is playing")
+        elif cmd.action == "pause":
+            self.paused = True
+        elif cmd.action == "resume":
+            self.paused = False
+        elif cmd.action == "abort":
+            self.fsm = None
+        return self.state()
+
+    # -- the 10 Hz tick -----------------------------------------------------------------------------------
+    def state(self) -> InterventionState:
+        self._seq += 1
+        f = self.fsm
+        return InterventionState(
+            phase=f.phase if f else "idle", task=self.task.name, index=f.index if f else -1, points=f.n if f else 0,
+            cut=f.cut if f else None, connect=f.connect if f else None, holding=bool(f and f.holding),
+            hold_reason=(f.hold_reason if f else "") or ("paused" if self.paused else ""),
+            trajectory=self.trajectory_id, sample=self.sample_id, seq=self._seq, stamp=time.time(),
+        )  # fmt: skip
+
+    def _inputs(self, now: float) -> bool:
+        """Take the latest inputs; False while an arm is not running (the run does not advance then)."""
+        if (b := self.bottles.latest()) is not None and b.msg is not None:
+            self._last_bottles = b.msg
+        ok = True
+        for arm, sub in self.arm_states.items():
+            r = sub.latest()
+            if r is not None and r.msg is not None:
+                self._arm_seen[arm] = now
+                s = r.msg
+                if self.fsm is not None and s.tool:
+                    self.fsm.on_tool(arm, np.array(s.tool))
+                    if self.fsm.phase not in ("idle", "done"):
+                        self._tool_path[arm].append(np.array(s.tool))
+                if s.phase != "running" or s.fault:
+                    ok = False
+            if now - self._arm_seen.get(arm, -1e9) > self.ctx.options.arm_timeout_s:  # type: ignore[attr-defined]
+                ok = False
+        if self.fsm is not None:
+            if (fr := self.frames.latest()) is not None and fr.msg is not None:
+                self.fsm.on_frame(fr.msg, now)
+            for g in self.gestures.drain():
+                if g.msg is not None and g.msg.gesture == "right_hand_raised":
+                    self.fsm.on_raise(now)
+        return ok
+
+    def _finish(self) -> None:
+        o: InterventionOptions = self.ctx.options  # type: ignore[assignment]
+        assert self.fsm is not None
+        sample = self.fsm.sample()
+        if sample is None:
+            self.log.info("run finished without an intervention: nothing to store")
+            return
+        knocked = None
+        if self._last_bottles is not None:
+            knocked = sorted(set(self._last_bottles.knocked) - self._knocked_before)
+        lengths = [path_length(np.array(p)) for p in self._tool_path.values()]
+        rec = record_from_sample(
+            sample, source=o.source, task=self.task.name, arm_names=[a.arm for a in self.task.arms],
+            knocked=knocked, path_length=sum(lengths),
+            reward=None if knocked is None else reward(self.task, lengths, len(knocked)),
+            parents=[self.trajectory_id] if self.trajectory_id else [],
+        )  # fmt: skip
+        self.store.save(rec)
+        self.sample_id = rec.id
+        self.log.info("stored sample %s (I_cut %s, I_con %s, knocked %s)", rec.id, self.fsm.cut, self.fsm.connect,
+                      knocked)  # fmt: skip
+
+    async def run(self) -> None:
+        o: InterventionOptions = self.ctx.options  # type: ignore[assignment]
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(self.commands.serve(self._command))
+            last_phase = None
+            async for _ in self.ctx.every(1.0 / self.task.rate_hz):
+                now = time.monotonic()
+                ready = self._inputs(now)
+                if self.fsm is None and o.autostart and ready:
+                    self.begin()
+                if self.fsm is not None and ready and not self.paused:
+                    was = self.fsm.phase
+                    for arm, p in self.fsm.tick(now).items():
+                        self.targets[arm].put(DirectionalPoint(x=float(p[0]), y=float(p[1]), z=float(p[2]),
+                                                               seq=self._seq, stamp=time.time()))  # fmt: skip
+                    if self.fsm.phase == "done" and was != "done":
+                        self._finish()
+                elif self.fsm is not None:  # an arm is not running, or paused: hold where the last point was
+                    for arm, tr in self.fsm.arms.items():
+                        if tr.last_sent is not None:
+                            p = tr.last_sent
+                            self.targets[arm].put(DirectionalPoint(x=float(p[0]), y=float(p[1]), z=float(p[2])))
+                st = self.state()
+                if not ready and self.fsm is not None and not st.hold_reason:
+                    st = msgspec.structs.replace(st, hold_reason="an arm is not running")
+                self.state_pub.put(st)
+                if st.phase != last_phase:
+                    self.log.info("intervention: %s", st.phase)
+                    last_phase = st.phase
+
+    async def stop(self) -> None:
+        for item in ("commands", "frames", "gestures", "bottles", "state_pub"):
+            if getattr(self, item, None) is not None:
+                getattr(self, item).close()
+        for group in ("targets", "arm_states"):
+            for x in getattr(self, group, {}).values():
+                x.close()
+
+
+class StoreOptions(msgspec.Struct, forbid_unknown_fields=True):
+    store_dir: str | None = None
+
+
+class TrajectoriesNode(Node):
+    kind = "trajectories"
+    Options = StoreOptions
+
+    async def configure(self) -> None:
+        self.store = TrajectoryStore(store_root(self.ctx.config, self.ctx.options.store_dir))  # type: ignore[attr-defined]
+
+    async def start(self) -> None:
+        self.queries = self.ctx.bus.queryable(keys.trajectories(self.ctx.rig, "**"), TrajectoryRecord)
+
+    async def _answer(self, req: Request[TrajectoryRecord]) -> TrajectoryList | TrajectoryRecord:
+        prefix = keys.trajectories(self.ctx.rig, "")
+        what = req.key.removeprefix(prefix)
+        if what == "list":
+            return TrajectoryList(items=self.store.summaries(req.parameters.get("kind")))
+        if what.startswith("get/"):
+            return await asyncio.to_thread(self.store.load, what.removeprefix("get/"))
+        if what == "save":
+            if req.msg is None:
+                raise WamrtError("save needs a TrajectoryRecord payload")
+            await asyncio.to_thread(self.store.save, req.msg)
+            return req.msg
+        raise WamrtError(f"unknown trajectory query {what!r} (list, get/<id>, save)")
+
+    async def run(self) -> None:
+        await self.queries.serve(self._answer)
+
+    async def stop(self) -> None:
+        if getattr(self, "queries", None) is not None:
+            self.queries.close()
