@@ -298,7 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     show.set_defaults(func=cmd_config_show)
 
     bench = sub.add_parser("bench", help="run a benchmark, print its figures and write JSON")
-    bench.add_argument("what", choices=["bus", "emulator", "physics", "loop"])
+    bench.add_argument("what", choices=["bus", "emulator", "physics", "loop", "oni", "learning", "tracker"])
     bench.add_argument("--count", type=int, default=5000, help="round trips to time")
     bench.add_argument("--seconds", type=float, help="duration of the timed run (default: 3 s; loop: 60 s)")
     bench.add_argument("--out", help="JSON output file (default bench/results/WHAT.json)")
@@ -338,6 +338,11 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--duration", type=float, default=3.0, help="seconds to run the rig")
     demo.add_argument("--out", default="wamrt-demo", help="directory for the demo's plots")
     demo.set_defaults(func=cmd_demo)
+
+    from wamrt.commands import oni, samples
+
+    oni.add_parsers(sub)
+    samples.add_parsers(sub)
     return p
 
 
