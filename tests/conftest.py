@@ -63,8 +63,10 @@ def notify_socket(tmp_path: Path) -> Iterator[NotifySocket]:
     ns.close()
 
 
-def config_text(port: int, rig: str = "test", nodes: str = "", extra: str = "") -> str:
+def config_text(port: int, rig: str = "test", nodes: str = "", extra: str = "", connect: tuple[str, ...] = ()) -> str:
     body = f'rig = "{rig}"\n{extra}\n[zenoh]\nlisten = ["tcp/127.0.0.1:{port}"]\n'
+    if connect:
+        body += "connect = [" + ", ".join(f'"{e}"' for e in connect) + "]\n"
     if nodes:
         body += nodes
     return body
@@ -104,12 +106,17 @@ def start_daemon(tmp_path: Path, notify_socket: NotifySocket) -> Iterator:
     started: list[Daemon] = []
 
     def start(
-        nodes: str = "", extra: str = "", rig: str = "test", command: tuple[str, ...] = ("run",), **env: str
+        nodes: str = "",
+        extra: str = "",
+        rig: str = "test",
+        command: tuple[str, ...] = ("run",),
+        connect: tuple[str, ...] = (),
+        **env: str,
     ) -> Daemon:
         """``wamrt run`` (or another *command*, e.g. ``("emulate", ...)``) with a config on a free port."""
         port = free_port()
         cfg = tmp_path / f"wamrt-{port}.toml"
-        cfg.write_text(config_text(port, rig=rig, nodes=nodes, extra=extra))
+        cfg.write_text(config_text(port, rig=rig, nodes=nodes, extra=extra, connect=connect))
         argv = [*command, "--config", str(cfg)]
         if command[0] == "emulate":
             argv += ["--listen", f"tcp/127.0.0.1:{port}"]

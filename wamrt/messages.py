@@ -259,7 +259,7 @@ class GestureEvent(Message):
 
 # -- intervention and trajectories -------------------------------------------------------------------
 
-InterventionPhase = Literal["idle", "execute", "posture", "follow", "connect", "done"]
+InterventionPhase = Literal["idle", "approach", "execute", "posture", "follow", "connect", "done"]
 TrajectorySource = Literal["user", "synthetic", "learned", "al_rollout", "nominal"]
 
 
@@ -295,7 +295,7 @@ class TrajectoryRecord(Message):
     The same Struct is the file on disk (``<state>/trajectories/<id>.json``) and the zenoh payload."""
 
     id: str
-    kind: Literal["sample", "learned", "nominal"]
+    kind: Literal["sample", "run", "learned"]  # sample: a run with an intervention; run: played untouched
     source: TrajectorySource
     task: str = "single"
     created: float = 0.0  # time.time()

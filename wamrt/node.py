@@ -36,6 +36,7 @@ BUILTIN_KINDS: dict[str, str] = {
     "wam": "wamrt.drivers.wam.node:WamNode",
     "intervention": "wamrt.intervention.node:InterventionNode",
     "trajectories": "wamrt.intervention.node:TrajectoriesNode",
+    "skeleton": "wamrt.drivers.skeleton.node:SkeletonNode",
 }
 
 

@@ -108,7 +108,7 @@ def test_hands_lost_or_unsure_in_follow_hold_the_last_point() -> None:
 
 
 def test_points_stay_in_the_table_workspace() -> None:
-    fsm, clock = single()
+    _, clock = single()
     h0 = np.array([0.0, 1.0, 2.0])
     clock.tick(h0)
     clock.tick(h0, raised=True)

@@ -42,7 +42,7 @@ def test_damaged_files_are_skipped_and_named(tmp_path: Path) -> None:
     (store.dir / "broken.json").write_text('{"type": "TrajectoryRecord", "id": ')
     assert [r.id for r in store.records()] == [rec.id]
     assert store.skipped == ["broken.json"]
-    with pytest.raises(StoreError, match="broken.json"):
+    with pytest.raises(StoreError, match=r"broken\.json"):
         store.load("broken")
     with pytest.raises(StoreError, match="bad trajectory id"):
         store.load("../etc/passwd")

@@ -85,7 +85,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
 
     ls = ssub.add_parser("list", help="one line per stored trajectory")
     common(ls)
-    ls.add_argument("--kind", choices=["sample", "learned", "nominal"])
+    ls.add_argument("--kind", choices=["sample", "run", "learned"])
     ls.add_argument("--json", action="store_true")
     ls.set_defaults(func=cmd_list)
     show = ssub.add_parser("show", help="one trajectory in detail")
@@ -96,7 +96,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     ex = ssub.add_parser("export", help="write trajectories to a JSON or CSV file")
     common(ex)
     ex.add_argument("ids", nargs="*", help="ids (default: all, or all of --kind)")
-    ex.add_argument("--kind", choices=["sample", "learned", "nominal"])
+    ex.add_argument("--kind", choices=["sample", "run", "learned"])
     ex.add_argument("--format", choices=["json", "csv"], default="csv")
     ex.add_argument("--out", required=True, metavar="FILE")
     ex.set_defaults(func=cmd_export)

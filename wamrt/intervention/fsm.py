@@ -1,7 +1,8 @@
 """Algorithm 1 of the paper: the robot plays a trajectory; a raised right hand hands the tool to the user,
 a second one hands it back (DESIGN.md §1, the paper's §2.3).
 
-EXECUTE plays the trajectory, one directional point per tick (10 Hz). The raised right hand stops it: the cut
+APPROACH (optional) brings the tools to the first point. EXECUTE plays the trajectory, one directional
+point per tick (10 Hz). The raised right hand stops it: the cut
 index I_cut is the last point executed, and the arm holds there. After the posture window (2 s, during which a
 gesture is not taken for the end of the intervention) the hands' position p_h⁰ is stored; then FOLLOW sends
 ``p_new = p^{I_cut} + (p_h − p_h⁰)`` (eq. 2), the hands' displacement mapped into the robot's horizontal plane
@@ -30,7 +31,7 @@ from wamrt.learning.sample import Sample
 from wamrt.messages import SkeletonFrame
 from wamrt.task import Task
 
-Phase = Literal["idle", "execute", "posture", "follow", "connect", "done"]
+Phase = Literal["idle", "approach", "execute", "posture", "follow", "connect", "done"]
 HAND_OF_ARM = ("right_hand", "left_hand")  # the task's first arm follows the right hand, the second the left
 
 
@@ -40,6 +41,7 @@ class FsmConfig:
     max_speed: float = 0.25  # m/s: cap on how fast the directional points may move in FOLLOW and CONNECT
     min_confidence: float = 0.5  # hands below this count as lost
     lost_timeout_s: float = 0.3  # no skeleton frame for this long: hands lost
+    approach_tolerance: float = 0.01  # m: APPROACH ends when every tool is this close to the first point
     workspace: Workspace = TABLE_WORKSPACE
 
 
@@ -90,8 +92,10 @@ class InterventionFSM:
         self._resume_from = 0
 
     # -- inputs -----------------------------------------------------------------------------------------
-    def start(self, t: float) -> None:
-        self.phase, self._phase_t, self.index = "execute", t, -1
+    def start(self, t: float, approach: bool = False) -> None:
+        """Play from the first point; with *approach*, first bring every tool to it (APPROACH) and start
+        once the measured tools (:meth:`on_tool`) are within ``approach_tolerance``."""
+        self.phase, self._phase_t, self.index = ("approach" if approach else "execute"), t, -1
 
     def on_frame(self, frame: SkeletonFrame, t: float) -> None:
         self._frame, self._frame_t = frame, t
@@ -111,6 +115,12 @@ class InterventionFSM:
     def tick(self, t: float) -> dict[str, np.ndarray]:
         """Advance to *t*; the directional point per arm to send now (empty when idle or done)."""
         raised, self._raise_pending = self._raise_pending, False
+        if self.phase == "approach":
+            out = {a: self._capped(tr, tr.original[0]) for a, tr in self.arms.items()}
+            tol = self.config.approach_tolerance
+            if all(tr.tool is not None and np.linalg.norm(tr.tool - tr.original[0]) < tol for tr in self.arms.values()):
+                self._enter("execute", t)
+            return self._send(out)
         if self.phase == "execute":
             if raised and self.index >= 0:
                 self.cut = self.index

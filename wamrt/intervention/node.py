@@ -27,7 +27,7 @@ from wamrt import keys
 from wamrt.bus import Request
 from wamrt.errors import WamrtError
 from wamrt.intervention.fsm import FsmConfig, InterventionFSM
-from wamrt.intervention.store import TrajectoryStore, record_from_sample
+from wamrt.intervention.store import TrajectoryStore, new_id, record_from_sample
 from wamrt.messages import (
     ArmState,
     BottleState,
@@ -35,6 +35,7 @@ from wamrt.messages import (
     GestureEvent,
     InterventionState,
     SkeletonFrame,
+    TrajectoryArm,
     TrajectoryList,
     TrajectoryRecord,
 )
@@ -115,7 +116,7 @@ class InterventionNode(Node):
                 raise WamrtError(f"trajectory {trajectory} has no points for {', '.join(missing)}")
             trajs = {a.arm: np.asarray(rec.arms[a.arm].points) for a in self.task.arms}
         self.fsm = InterventionFSM(self.task, trajs, self.fsm_config)
-        self.fsm.start(time.monotonic())
+        self.fsm.start(time.monotonic(), approach=True)
         self.trajectory_id, self.sample_id, self.paused = trajectory, None, False
         self._tool_path = {a.arm: [] for a in self.task.arms}
         self._knocked_before = set(self._last_bottles.knocked) if self._last_bottles else set()
@@ -159,7 +160,7 @@ class InterventionNode(Node):
                 s = r.msg
                 if self.fsm is not None and s.tool:
                     self.fsm.on_tool(arm, np.array(s.tool))
-                    if self.fsm.phase not in ("idle", "done"):
+                    if self.fsm.phase not in ("idle", "approach", "done"):
                         self._tool_path[arm].append(np.array(s.tool))
                 if s.phase != "running" or s.fault:
                     ok = False
@@ -174,26 +175,33 @@ class InterventionNode(Node):
         return ok
 
     def _finish(self) -> None:
+        """Store what the run produced: the corrected sample, or (no intervention) the run as played, with
+        the tool path the arms took, the bottles the emulator saw knocked over and the reward (eq. 5)."""
         o: InterventionOptions = self.ctx.options  # type: ignore[assignment]
         assert self.fsm is not None
-        sample = self.fsm.sample()
-        if sample is None:
-            self.log.info("run finished without an intervention: nothing to store")
-            return
         knocked = None
         if self._last_bottles is not None:
             knocked = sorted(set(self._last_bottles.knocked) - self._knocked_before)
         lengths = [path_length(np.array(p)) for p in self._tool_path.values()]
-        rec = record_from_sample(
-            sample, source=o.source, task=self.task.name, arm_names=[a.arm for a in self.task.arms],
-            knocked=knocked, path_length=sum(lengths),
+        fields = dict(
+            knocked=knocked, path_length=sum(lengths), parents=[self.trajectory_id] if self.trajectory_id else [],
             reward=None if knocked is None else reward(self.task, lengths, len(knocked)),
-            parents=[self.trajectory_id] if self.trajectory_id else [],
         )  # fmt: skip
+        names = [a.arm for a in self.task.arms]
+        sample = self.fsm.sample()
+        if sample is not None:
+            rec = record_from_sample(sample, source=o.source, task=self.task.name, arm_names=names, **fields)
+        else:
+            arms = {a: TrajectoryArm(points=np.array(self._tool_path[a]).round(6).tolist() or
+                                     self.fsm.arms[a].original.round(6).tolist(),
+                                     original=self.fsm.arms[a].original.round(6).tolist()) for a in names}  # fmt: skip
+            src = "learned" if self.trajectory_id else "nominal"
+            rec = TrajectoryRecord(id=new_id("run"), kind="run", source=src, task=self.task.name,
+                                   created=time.time(), arms=arms, **fields)  # type: ignore[arg-type]  # fmt: skip
         self.store.save(rec)
         self.sample_id = rec.id
-        self.log.info("stored sample %s (I_cut %s, I_con %s, knocked %s)", rec.id, self.fsm.cut, self.fsm.connect,
-                      knocked)  # fmt: skip
+        self.log.info("stored %s %s (I_cut %s, I_con %s, knocked %s, reward %s)", rec.kind, rec.id, self.fsm.cut,
+                      self.fsm.connect, knocked, rec.reward)  # fmt: skip
 
     async def run(self) -> None:
         o: InterventionOptions = self.ctx.options  # type: ignore[assignment]

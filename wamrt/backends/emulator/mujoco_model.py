@@ -171,7 +171,7 @@ def add_bottle(spec: mujoco.MjSpec, b: Bottle) -> None:
     body.add_geom(
         name=f"bottle/{b.name}", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[b.radius, b.height / 2, 0],
         mass=b.mass, rgba=[0.2, 0.7, 0.3, 0.9], condim=6, friction=[0.6, 0.01, 0.001],
-        solref=[0.004, 1], solimp=[0.95, 0.99, 0.001, 0.5, 2], contype=BOTTLE_CONTYPE,
+        solref=[0.01, 1], solimp=[0.9, 0.95, 0.001, 0.5, 2], contype=BOTTLE_CONTYPE,
         conaffinity=BOTTLE_CONAFFINITY,
     )  # fmt: skip
 

@@ -44,6 +44,8 @@ class ArmController:
         joint_vmax: float = control.ATTRACTOR_VMAX,
         cartesian_vmax: float = 0.25,  # m/s at the elbow points: well below the module's VL1 (0.5), VL2 (1.0)
         target_timeout: float = 0.5,
+        far_goal: float = 0.5,  # rad: a goal further than this from the reference is approached at moveTo's
+        # 0.5 rad/s and 0.5 rad/s² (a big move passes the shoulder singularity at J2 = 0 on its way to the table)
         workspace: control.Workspace = control.TABLE_WORKSPACE,
         clock=time.monotonic,  # type: ignore[no-untyped-def]
     ) -> None:
@@ -53,6 +55,7 @@ class ArmController:
         self.joint_vmax = joint_vmax
         self.cartesian_vmax = cartesian_vmax
         self.target_timeout = target_timeout
+        self.far_goal = far_goal
         self.workspace = workspace
         self.limits = control.soft_limits(model)
         self.home = arm_params(model).home
@@ -137,8 +140,11 @@ class ArmController:
             else:  # no directional point for too long: hold where the reference is
                 self.stale = True
                 goal = self._ref
+        vmax, amax = self.joint_vmax, control.ATTRACTOR_AMAX
+        if np.abs(goal - self._ref).max() > self.far_goal:  # a big move (from home to the table): slowly
+            vmax, amax = min(vmax, control.MOVE_VMAX), min(amax, control.MOVE_AMAX)
         ref, ref_d = control.attractor_step(
-            self._ref, self._ref_d, goal, dt, self.attractor_kp, vmax=self.joint_vmax, limits=self.limits
+            self._ref, self._ref_d, goal, dt, self.attractor_kp, vmax=vmax, amax=amax, limits=self.limits
         )
         return self._limit_cartesian_speed(self._ref, ref, ref_d, dt)
 

@@ -1,0 +1,142 @@
+"""The loop of the paper in real time: ``wamrt emulate`` (MuJoCo, bottles) in its own process; in this
+process the daemon's nodes: the WAM driver, the synthetic user as the skeleton source, the intervention FSM
+and the trajectory store. The emulator's bottles say what the runs knocked over."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import signal
+from collections.abc import AsyncIterator
+from pathlib import Path
+
+import numpy as np
+from conftest import free_port
+
+from wamrt import keys
+from wamrt.bus import Bus
+from wamrt.config import Config, NodeConfig, RuntimeConfig, ZenohConfig
+from wamrt.intervention.store import TrajectoryStore, sample_of
+from wamrt.messages import ArmState, InterventionState, PendantCommand, SafetyStatus
+from wamrt.runtime import Runtime
+from wamrt.session import tool_config
+from wamrt.task import SINGLE
+
+RIG = "loop"
+
+
+def driver_nodes(can_port: int) -> str:
+    """The WAM driver in a daemon of its own: nothing GIL-hungry next to its 500 Hz loop (DESIGN.md §1)."""
+    return f"""
+[runtime]
+switch_interval_s = 0.0005
+
+[[nodes]]
+name = "wam-arm1"
+kind = "wam"
+[nodes.options]
+arm = "arm1"
+wake_settle_s = 0.3
+fifo_priority = 80
+[nodes.options.can]
+interface = "socketcand"
+channel = "can0"
+options = {{ port = {can_port} }}
+"""
+
+
+def daemon_config(endpoints: list[str], state_dir: Path, user: bool) -> Config:
+    nodes = [
+        NodeConfig(name="trajectories", kind="trajectories"),
+        NodeConfig(name="intervention", kind="intervention", options={
+            "autostart": True, "source": "synthetic" if user else "user"}),
+    ]  # fmt: skip
+    if user:
+        nodes.append(NodeConfig(name="user", kind="skeleton", backend="synthetic",
+                                options={"source": {"skill": "practised", "seed": 3}}))  # fmt: skip
+    return Config(
+        rig=RIG,
+        zenoh=ZenohConfig(listen=[f"tcp/127.0.0.1:{free_port()}"], connect=endpoints),
+        runtime=RuntimeConfig(state_dir=str(state_dir)),
+        nodes=nodes,
+    )
+
+
+@contextlib.asynccontextmanager
+async def daemon(cfg: Config) -> AsyncIterator[Bus]:
+    rt = Runtime(cfg)
+    task = asyncio.create_task(rt.run())
+    try:
+        async with asyncio.timeout(20):
+            await rt.ready.wait()
+        async with await Bus.open(tool_config(cfg.zenoh)) as bus:
+            yield bus
+    finally:
+        rt.request_stop("test")
+        await task
+
+
+async def one_run(start_daemon, tmp_path: Path, user: bool) -> InterventionState:  # type: ignore[no-untyped-def]
+    can_port = free_port()
+    emu = start_daemon(command=("emulate", "--port", str(can_port)), rig=RIG)
+    drv = start_daemon(nodes=driver_nodes(can_port), rig=RIG, connect=(emu.endpoint,))
+    try:
+        return await _one_run([emu.endpoint, drv.endpoint], tmp_path, user)
+    except AssertionError as err:
+        emu.proc.send_signal(signal.SIGTERM)
+        lines = [x for x in emu.stderr().splitlines() if "wamrt.emulator" in x or "ERROR" in x]
+        raise AssertionError(f"{err}\nemulator log:\n" + "\n".join(lines[-10:])) from None
+
+
+async def _one_run(endpoints: list[str], tmp_path: Path, user: bool):  # type: ignore[no-untyped-def]
+    async with daemon(daemon_config(endpoints, tmp_path, user)) as bus:
+        states = bus.subscribe(keys.arm(RIG, "arm1", "state"), ArmState, maxsize=4)
+        async with asyncio.timeout(30):
+            while (await states.recv()).msg.phase != "waiting":
+                pass
+        assert await bus.get(keys.arm(RIG, "arm1", "pendant"), SafetyStatus, payload=PendantCommand(action="activate"))
+        fsm = bus.subscribe(keys.intervention(RIG), InterventionState, maxsize=16)
+        phases: list[str] = []
+        last: list[InterventionState] = []
+        try:
+            await asyncio.wait_for(watch(fsm, states, phases, last), 120)  # approach, 10 s, intervention, rest
+        except TimeoutError:
+            raise AssertionError(f"the run did not finish: phases {phases}, last state {last[-1:]}") from None
+        return last[-1], phases
+
+
+async def watch(fsm, states, phases: list[str], last: list[InterventionState]) -> None:  # type: ignore[no-untyped-def]
+    while True:
+        s = (await fsm.recv()).msg
+        last.append(s)
+        if not phases or phases[-1] != s.phase:
+            phases.append(s.phase)
+        arm = states.latest()
+        assert arm is None or arm.msg.fault is None, arm.msg.fault
+        if s.sample is not None:
+            return
+
+
+async def test_the_straight_line_knocks_both_bottles(start_daemon, tmp_path: Path) -> None:
+    s, phases = await one_run(start_daemon, tmp_path, user=False)
+    assert phases[-3:] == ["approach", "execute", "done"] or phases[-2:] == ["execute", "done"], phases
+    rec = TrajectoryStore(tmp_path).load(s.sample)
+    assert rec.kind == "run" and rec.source == "nominal"
+    assert rec.knocked == ["C1", "D1"], rec.knocked  # B = 2, as the emulator measured it
+    assert rec.reward is not None and rec.reward < -2.0
+
+
+async def test_a_synthetic_user_corrects_the_run_and_no_bottle_falls(start_daemon, tmp_path: Path) -> None:
+    s, phases = await one_run(start_daemon, tmp_path, user=True)
+    assert [p for p in phases if p != "approach"][-6:] == ["execute", "posture", "follow", "connect", "execute", "done"]
+    rec = TrajectoryStore(tmp_path).load(s.sample)
+    assert rec.kind == "sample" and rec.source == "synthetic"
+    assert rec.knocked == [], rec.knocked  # B = 0 for a good correction
+    sample = sample_of(rec)
+    assert 0 < sample.cut < sample.connect < 100 and s.cut == sample.cut and s.connect == sample.connect
+    original = np.column_stack([SINGLE.arm("arm1").line(), np.full(100, 0.15)])
+    np.testing.assert_allclose(sample.original, original, atol=1e-6)
+    np.testing.assert_allclose(sample.points[: sample.cut], original[: sample.cut], atol=1e-6)
+    np.testing.assert_allclose(sample.points[-(100 - sample.connect) :], original[sample.connect :], atol=1e-6)
+    guided = sample.guided
+    assert np.abs(guided[:, 0] - 0.5).max() > SINGLE.clearance  # the detour went around the bottles

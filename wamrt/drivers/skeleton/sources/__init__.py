@@ -1,0 +1,1 @@
+"""Skeleton source backends, one module each (see :mod:`wamrt.drivers.skeleton.source`)."""

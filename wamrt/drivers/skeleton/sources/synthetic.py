@@ -1,0 +1,55 @@
+"""The synthetic user as a source: watches the arms' tools, intervenes, steers (:mod:`..synthetic`)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import msgspec
+import numpy as np
+
+from wamrt.drivers.skeleton.source import SkeletonSource, Step
+from wamrt.drivers.skeleton.synthetic import SyntheticUser
+from wamrt.messages import InterventionState
+
+
+class SyntheticOptions(msgspec.Struct, forbid_unknown_fields=True):
+    task: Literal["single", "dual"] = "single"
+    skill: str | float = "practised"  # a preset name, or familiarity 0 (first time) … 1 (practised)
+    seed: int = 0
+    rate_hz: float = 30.0
+
+
+def skill_value(skill: str | float) -> str | float:
+    """``"0.4"`` from a config or a command line means familiarity 0.4."""
+    try:
+        return float(skill)
+    except (TypeError, ValueError):
+        return skill
+
+
+class SyntheticSource(SkeletonSource):
+    name = "synthetic"
+    live = True
+    Options = SyntheticOptions
+
+    def __init__(self, options: SyntheticOptions, **_: object) -> None:
+        self.user = SyntheticUser(options.task, skill_value(options.skill), options.seed)
+        self.rate_hz = options.rate_hz
+        self._phase: str | None = None
+        self._started = False
+
+    def step(self, t: float) -> Step:
+        frame = self.user.step(t)
+        return frame, self.user.pop_events()
+
+    def observe_tool(self, arm: str, xyz, t: float) -> None:  # type: ignore[no-untyped-def]
+        if self._started:  # before a run starts the user waits
+            self.user.observe_tool(arm, np.asarray(xyz, dtype=float)[:2], t)
+
+    def on_intervention(self, state: InterventionState) -> None:
+        new_run = state.phase == "execute" and self._phase in (None, "idle", "done")
+        if new_run:
+            if self._started:
+                self.user.new_trial()
+            self._started = True
+        self._phase = state.phase
