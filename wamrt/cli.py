@@ -339,10 +339,11 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default="wamrt-demo", help="directory for the demo's plots")
     demo.set_defaults(func=cmd_demo)
 
-    from wamrt.commands import oni, samples
+    from wamrt.commands import oni, samples, skeleton
 
     oni.add_parsers(sub)
     samples.add_parsers(sub)
+    skeleton.add_parsers(sub)
     return p
 
 

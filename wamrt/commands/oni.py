@@ -26,3 +26,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     inf.add_argument("files", nargs="+", metavar="FILE")
     inf.add_argument("--json", action="store_true")
     inf.set_defaults(func=cmd_info)
+
+    from wamrt.commands.skeleton import add_oni_parsers
+
+    add_oni_parsers(osub)
