@@ -306,7 +306,7 @@ QueryHandler = Callable[[Request[Any]], Awaitable[Message | Iterable[Message] | 
 class Queryable(Generic[M]):
     """Serves queries on a key expression with an async handler."""
 
-    def __init__(self, bus: Bus, key: str, spec: MessageSpec, maxsize: int) -> None:
+    def __init__(self, bus: Bus, key: str, spec: MessageSpec, maxsize: int, complete: bool = False) -> None:
         self.key = key
         self.served = 0
         self.failed = 0
@@ -316,7 +316,7 @@ class Queryable(Generic[M]):
         self._decoder = msgspec.json.Decoder(spec) if spec is not None else None
         self._reply_key = key if "*" not in key else ""
         self._queue: asyncio.Queue[Request[M]] = asyncio.Queue(maxsize)
-        self._zq = bus.session.declare_queryable(key, self._on_query)
+        self._zq = bus.session.declare_queryable(key, self._on_query, complete=complete)
 
     def _on_query(self, query: zenoh.Query) -> None:  # zenoh thread
         msg = None
@@ -456,9 +456,11 @@ class Bus:
 
     # -- query -------------------------------------------------------------------------------------
     def queryable(
-        self, key: str, request: type[M] | types.UnionType | None = None, *, maxsize: int = 64
+        self, key: str, request: type[M] | types.UnionType | None = None, *, maxsize: int = 64, complete: bool = False
     ) -> Queryable[M]:
-        q: Queryable[M] = Queryable(self, key, request, maxsize)
+        """Serve queries on *key*; *complete* declares that this queryable alone answers the whole key (so a
+        ``get(..., target="best")`` may pick it alone: one of several equal workers)."""
+        q: Queryable[M] = Queryable(self, key, request, maxsize, complete)
         self._closables.append(q)
         return q
 
@@ -469,8 +471,10 @@ class Bus:
         *,
         payload: Message | None = None,
         timeout: float = 2.0,
+        target: Literal["default", "all", "all_complete", "best"] = "default",
     ) -> list[Reply[M]]:
-        """Query *selector* and await every reply (or the timeout); never blocks the loop."""
+        """Query *selector* and await every reply (or the timeout); never blocks the loop. ``target="best"``
+        asks one complete queryable (the nearest) instead of every matching one."""
         decoder = _Decoder(reply)
         replies: list[Reply[M]] = []
         done = self.loop.create_future()
@@ -492,7 +496,9 @@ class Bus:
             with contextlib.suppress(RuntimeError):
                 self.loop.call_soon_threadsafe(lambda: done.done() or done.set_result(None))
 
-        kwargs: dict[str, Any] = {"timeout": timeout}
+        targets = {"default": zenoh.QueryTarget.DEFAULT, "all": zenoh.QueryTarget.ALL,
+                   "all_complete": zenoh.QueryTarget.ALL_COMPLETE, "best": zenoh.QueryTarget.BEST_MATCHING}  # fmt: skip
+        kwargs: dict[str, Any] = {"timeout": timeout, "target": targets[target]}
         if payload is not None:
             kwargs["payload"] = _encoder.encode(payload)
             kwargs["encoding"] = zenoh.Encoding(encoding_of(type(payload)))

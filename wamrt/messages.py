@@ -323,3 +323,35 @@ class TrajectoryList(Message):
     """The store's answer to ``wamrt/{rig}/trajectories/list``."""
 
     items: list[TrajectorySummary] = []
+
+
+# -- learner ---------------------------------------------------------------------------------------
+
+LearnMethod = Literal["HGL", "AL", "HGAL"]
+
+
+class LearnRequest(Message):
+    """A learn request to ``wamrt/{rig}/learner/learn`` (any worker) or ``…/learner/<worker>/learn``; the reply
+    is the learned :class:`TrajectoryRecord`, also stored."""
+
+    method: LearnMethod = "HGL"
+    task: Literal["single", "dual"] = "single"
+    samples: list[str] = []  # sample ids; empty: every stored sample of the task
+    rollouts: int = 20  # AL/HGAL: rollouts per update
+    updates: int = 100  # AL/HGAL: REPS updates
+    epsilon: float = 0.5  # HGL's REPS KL bound
+    seed: int = 0
+    id: str = ""  # the requester's id for progress messages (default: assigned)
+
+
+class LearnProgress(Message):
+    """Progress of learn requests, on ``wamrt/{rig}/learner/progress``."""
+
+    id: str
+    worker: str
+    state: Literal["queued", "running", "done", "failed"]
+    method: str = ""
+    detail: str = ""
+    elapsed_s: float = 0.0
+    result: str | None = None  # the learned trajectory's id
+    stamp: float = 0.0

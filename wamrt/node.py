@@ -37,6 +37,7 @@ BUILTIN_KINDS: dict[str, str] = {
     "intervention": "wamrt.intervention.node:InterventionNode",
     "trajectories": "wamrt.intervention.node:TrajectoriesNode",
     "skeleton": "wamrt.drivers.skeleton.node:SkeletonNode",
+    "learner": "wamrt.learning.node:LearnerNode",
 }
 
 

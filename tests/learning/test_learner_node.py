@@ -1,0 +1,104 @@
+"""The learner node in a daemon of its own, asked over zenoh from this process."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+from pathlib import Path
+
+import numpy as np
+
+from wamrt.bus import Bus
+from wamrt.config import ZenohConfig
+from wamrt.drivers.skeleton.user_model import corrected_sample
+from wamrt.intervention.store import TrajectoryStore, record_from_sample
+from wamrt.learning.reward import evaluate
+from wamrt.learning.sample import Sample
+from wamrt.messages import LearnProgress, LearnRequest, TrajectoryRecord
+from wamrt.session import tool_config
+from wamrt.task import SINGLE
+
+NODES = """
+[[nodes]]
+name = "learner-a"
+kind = "learner"
+"""
+
+
+def store_samples(state_dir: Path, n: int = 5) -> list[str]:
+    store = TrajectoryStore(state_dir)
+    rng = np.random.default_rng(1)
+    ids = []
+    for _ in range(n):
+        cs = corrected_sample(SINGLE, "practised", rng)["arm1"]
+        guided = np.vstack([cs.original[cs.cut], cs.modified])
+        s = Sample.from_correction(np.column_stack([cs.original, np.full(len(cs.original), 0.15)]), cs.cut,
+                                   np.column_stack([guided, np.full(len(guided), 0.15)]), cs.connect)  # fmt: skip
+        rec = record_from_sample(s, source="synthetic", task="single", arm_names=["arm1"])
+        store.save(rec)
+        ids.append(rec.id)
+    return ids
+
+
+def daemon(start_daemon, state_dir: Path):  # type: ignore[no-untyped-def]
+    return start_daemon(nodes=NODES, extra=f'[runtime]\nstate_dir = "{state_dir}"\n')
+
+
+async def test_hgl_request_from_another_process(start_daemon, tmp_path: Path) -> None:
+    ids = store_samples(tmp_path)
+    d = daemon(start_daemon, tmp_path)
+    async with await Bus.open(tool_config(ZenohConfig(connect=[d.endpoint]))) as bus:
+        progress = bus.subscribe("wamrt/test/learner/progress", LearnProgress, maxsize=16)
+        replies = await bus.get("wamrt/test/learner/learn", TrajectoryRecord, timeout=60, target="best",
+                                payload=LearnRequest(method="HGL", id="req-1"))  # fmt: skip
+        assert len(replies) == 1 and replies[0].msg is not None, replies
+        rec = replies[0].msg
+        assert rec.kind == "learned" and rec.method == "HGL" and sorted(rec.parents) == sorted(ids)
+        learned = np.array(rec.arms["arm1"].points)
+        terms = evaluate(SINGLE, {"arm1": learned[:, :2]})
+        assert bool(terms.success) and abs(float(terms.reward) - rec.reward) < 1e-6  # B = 0 (points stored to 1 µm)
+        assert TrajectoryStore(tmp_path).load(rec.id) == rec  # stored
+        states = []
+        async with asyncio.timeout(5):
+            while "done" not in states:
+                states.append((await progress.recv()).msg.state)
+        assert states[0] == "running"
+
+
+def children(pid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            if ppid == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def spawned_workers(pid: int) -> list[int]:
+    return [c for c in children(pid) if "spawn" in Path(f"/proc/{c}/cmdline").read_text()]
+
+
+async def test_a_worker_that_dies_mid_request_is_reported_and_the_retry_succeeds(start_daemon, tmp_path: Path) -> None:
+    store_samples(tmp_path, 3)
+    d = daemon(start_daemon, tmp_path)
+    async with await Bus.open(tool_config(ZenohConfig(connect=[d.endpoint]))) as bus:
+        progress = bus.subscribe("wamrt/test/learner/progress", LearnProgress, maxsize=16)
+        long = LearnRequest(method="AL", rollouts=2000, updates=100000, id="slow")  # would take hours
+        query = asyncio.create_task(bus.get("wamrt/test/learner/learn", TrajectoryRecord, payload=long, timeout=60))
+        async with asyncio.timeout(30):
+            while (await progress.recv()).msg.state != "running":
+                pass
+            while not (workers := spawned_workers(d.proc.pid)):  # the pool starts its process with the job
+                await asyncio.sleep(0.05)
+        for w in workers:
+            os.kill(w, signal.SIGKILL)
+        replies = await query
+        assert len(replies) == 1 and replies[0].msg is None and "worker process died" in replies[0].error, replies
+        retry = await bus.get("wamrt/test/learner/learn", TrajectoryRecord, timeout=60,
+                              payload=LearnRequest(method="HGL", id="retry"))  # fmt: skip
+        assert retry and retry[0].msg is not None and retry[0].msg.method == "HGL", retry

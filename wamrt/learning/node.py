@@ -1,0 +1,122 @@
+"""The ``learner`` node: learn requests over zenoh, answered by a worker process.
+
+Queryables ``wamrt/{rig}/learner/learn`` (any worker) and ``wamrt/{rig}/learner/<node>/learn`` (this one)
+take a :class:`LearnRequest`; the node reads the samples from the trajectory store, runs HGL, AL or HGAL
+(:func:`wamrt.learning.worker.learn`) in a ``spawn`` worker process (never in the daemon's process), stores
+the learned trajectory (kind ``learned``) and replies with its :class:`TrajectoryRecord`. Progress goes to
+``wamrt/{rig}/learner/progress``. A worker process that dies mid-request (killed, out of memory) is
+reported in the error reply and the progress message, a fresh process takes the next request, and the
+request can simply be sent again. Several learner nodes (on several hosts) may serve one rig.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import multiprocessing
+import time
+from typing import Annotated
+
+import msgspec
+import numpy as np
+from msgspec import Meta
+
+from wamrt import keys
+from wamrt.bus import Request
+from wamrt.errors import WamrtError
+from wamrt.intervention.store import TrajectoryStore, new_id
+from wamrt.learning.worker import learn
+from wamrt.messages import LearnProgress, LearnRequest, TrajectoryArm, TrajectoryRecord
+from wamrt.node import Node
+from wamrt.task import task as task_by_name
+
+
+class LearnerOptions(msgspec.Struct, forbid_unknown_fields=True):
+    store_dir: str | None = None  # default: the runtime's state directory
+    workers: Annotated[int, Meta(ge=1, le=16)] = 1  # concurrent requests (one process each)
+    timeout_s: Annotated[float, Meta(gt=0)] = 600.0
+
+
+class LearnerNode(Node):
+    kind = "learner"
+    Options = LearnerOptions
+
+    async def configure(self) -> None:
+        o: LearnerOptions = self.ctx.options  # type: ignore[assignment]
+        self.store = TrajectoryStore(o.store_dir or str(self.ctx.config.runtime.resolved_state_dir()))
+        self.pool: concurrent.futures.ProcessPoolExecutor | None = None
+        self.served = 0
+
+    def _pool(self) -> concurrent.futures.ProcessPoolExecutor:
+        if self.pool is None:
+            o: LearnerOptions = self.ctx.options  # type: ignore[assignment]
+            spawn = multiprocessing.get_context("spawn")
+            self.pool = concurrent.futures.ProcessPoolExecutor(o.workers, mp_context=spawn)
+        return self.pool
+
+    async def start(self) -> None:
+        rig, bus = self.ctx.rig, self.ctx.bus
+        self.any_q = bus.queryable(keys.learner(rig, "learn"), LearnRequest, complete=True)
+        self.own_q = bus.queryable(keys.learner(rig, f"{self.ctx.name}/learn"), LearnRequest)
+        self.progress = bus.publisher(keys.learner(rig, "progress"), LearnProgress)
+
+    def _say(self, req: LearnRequest, state: str, t0: float, detail: str = "", result: str | None = None) -> None:
+        self.progress.put(LearnProgress(id=req.id, worker=self.ctx.name, state=state, method=req.method,  # type: ignore[arg-type]
+                                        detail=detail, elapsed_s=time.monotonic() - t0, result=result,
+                                        stamp=time.time()))  # fmt: skip
+
+    def _samples(self, req: LearnRequest) -> tuple[list[str], list[dict]]:
+        records = [self.store.load(i) for i in req.samples] if req.samples else [
+            r for r in self.store.records("sample") if r.task == req.task
+        ]  # fmt: skip
+        arms = []
+        for r in records:
+            if r.kind != "sample" or r.task != req.task:
+                raise WamrtError(f"{r.id} is a {r.kind} of the {r.task} task, not a sample of the {req.task} task")
+            arms.append({name: msgspec.to_builtins(a) for name, a in r.arms.items()})
+        return [r.id for r in records], arms
+
+    async def _learn(self, req: Request[LearnRequest]) -> TrajectoryRecord:
+        msg = req.msg or LearnRequest()
+        if not msg.id:
+            msg = msgspec.structs.replace(msg, id=new_id("learn"))
+        t0 = time.monotonic()
+        ids, arms = await asyncio.to_thread(self._samples, msg)
+        self._say(msg, "running", t0, f"{msg.method} on {len(ids)} samples")
+        loop = asyncio.get_running_loop()
+        try:
+            fut = loop.run_in_executor(self._pool(), learn, msgspec.to_builtins(msg), arms)
+            out = await asyncio.wait_for(fut, self.ctx.options.timeout_s)  # type: ignore[attr-defined]
+        except concurrent.futures.process.BrokenProcessPool:
+            self.pool = None  # the next request gets a fresh worker process
+            why = "the worker process died mid-request; send the request again"
+            self._say(msg, "failed", t0, why)
+            raise WamrtError(f"learn {msg.id}: {why}") from None
+        except Exception as err:
+            self._say(msg, "failed", t0, f"{type(err).__name__}: {err}")
+            raise WamrtError(f"learn {msg.id}: {type(err).__name__}: {err}") from None
+        height = task_by_name(msg.task).height
+        rec = TrajectoryRecord(
+            id=new_id("learned"), kind="learned", source="learned", task=msg.task, created=time.time(),
+            arms={k: TrajectoryArm(points=np.column_stack([np.asarray(v), np.full(len(v), height)]).round(6).tolist())
+                  for k, v in out["trajectories"].items()},
+            reward=out["reward"], path_length=None, knocked=None, method=msg.method, parents=ids,
+            note=f"{msg.method}: eq. 5 reward {out['reward']:.4f} (geometric), success {out['success']}, "
+                 f"{out['seconds']:.2f} s, seed {msg.seed}",
+        )  # fmt: skip
+        await asyncio.to_thread(self.store.save, rec)
+        self.served += 1
+        self._say(msg, "done", t0, rec.note, rec.id)
+        return rec
+
+    async def run(self) -> None:
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(self.any_q.serve(self._learn, concurrency=self.ctx.options.workers))  # type: ignore[attr-defined]
+            tg.create_task(self.own_q.serve(self._learn, concurrency=self.ctx.options.workers))  # type: ignore[attr-defined]
+
+    async def stop(self) -> None:
+        for item in ("any_q", "own_q", "progress"):
+            if getattr(self, item, None) is not None:
+                getattr(self, item).close()
+        if getattr(self, "pool", None) is not None:
+            self.pool.shutdown(wait=False, cancel_futures=True)
