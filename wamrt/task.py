@@ -25,9 +25,9 @@ RATE_HZ = 10.0  # directional points per second
 N_POINTS = 100  # points of the nominal trajectory (10 s)
 
 # How the user's hands map to a robot's plane: the user faces the camera from across the table, so a hand
-# moved towards the camera (camera −z) moves the tool away from the base (+x) and a hand moved to the
-# user's right (camera +x, OpenNI's convention: x right, y up, z away from the camera) moves the tool to −y.
-# robot_displacement = CAMERA_TO_ROBOT @ camera_displacement (eq. 2 works on displacements only).
+# moved towards the camera (camera −z) moves the tool away from the base (+x), and a hand moved to the user's
+# own right (camera −x in OpenNI's mirror-off convention: x to the camera's right, y up, z away from it)
+# moves the tool to +y. robot_displacement = CAMERA_TO_ROBOT @ camera_displacement (eq. 2 uses displacements).
 CAMERA_TO_ROBOT = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
 

@@ -119,6 +119,11 @@ class OniWriter:
         a = np.asarray(depth)
         if a.shape != (self.camera.height, self.camera.width):
             raise OniError(f"depth frame has shape {a.shape}, the camera is {self.camera.height}x{self.camera.width}")
+        return self.write_payload(codecs.encode_depth(self.codec, a), timestamp_us)
+
+    def write_payload(self, payload: bytes, timestamp_us: int | None = None) -> int:
+        """Append one frame already encoded with this writer's codec (e.g. by a pipeline that also decodes it)."""
+        self._check_open()
         number = len(self._index) + 1
         ts = round((number - 1) * 1e6 / self.fps) if timestamp_us is None else timestamp_us
         if int(ts) != ts or not 0 <= ts <= ALL_ONES_64:
@@ -126,7 +131,6 @@ class OniWriter:
         ts = int(ts)
         if self._index and ts < self._index[-1][0]:
             raise OniError(f"timestamp {ts} µs goes back from {self._index[-1][0]} µs (frame {number})")
-        payload = codecs.encode_depth(self.codec, a)
         undo = self._index[-1][1] if self._index else 0
         offset = self._emit(RecordType.NEW_DATA, DEPTH_ID, new_data_fields(NewData(ts, number)), payload, undo)
         self._index.append((ts, offset))

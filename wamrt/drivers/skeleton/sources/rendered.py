@@ -32,12 +32,13 @@ class RenderedSource(SkeletonSource):
         self.frames = 0
 
     def step(self, t: float) -> Step:
-        truth, _ = self.synthetic.step(t)  # the user's own gestures are not used: the tracker finds them
+        self.synthetic.step(t)  # the user's own gestures are not used: the tracker finds them
+        truth = self.synthetic.user.last_truth
         assert truth is not None
-        depth = self.renderer.render(truth)
+        depth = self.renderer.render(truth.joints)  # the exact pose: the sensor's noise is the renderer's
         payload = encode_16zt(depth)
         if self.writer is not None:
-            self.writer.write_depth(depth, int(t * 1e6))
+            self.writer.write_payload(payload, round(t * 1e6))
         seen = decode_16zt(payload, depth.size).reshape(depth.shape)
         result = self.tracker.update(seen, t)
         self.frames += 1

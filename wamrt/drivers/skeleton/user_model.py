@@ -1,0 +1,510 @@
+"""The user's intervention at trajectory level: when they stop the robot and how they steer it (pure, seeded).
+
+A :class:`Skill` says how a person behaves, from a first-time user to a practised one. From it and a random
+generator, :func:`plan_task` draws one intervention per arm of a task: the user decides to stop the robot
+when its tool comes within ``lead_m`` of the first bottle, raises the right hand after a reaction delay, the
+robot stops when the raise has been seen for the gesture's hold time (the cut point ``I_cut``), the user takes
+the wheel posture and steers the tool around the bottles with minimum-jerk sub-movements through via points
+outward from them (with overshoot and corrections after a visuomotor latency, tremor and tracking noise), and
+hands control back near the line past the last bottle. :func:`corrected_sample` turns this into the
+three-segment trajectory Algorithm 1 records when the robot follows the hands instantly.
+
+Positions are (x, y) in each arm's robot frame (:mod:`wamrt.task`); times in seconds; indices count the
+10 Hz directional points of the nominal line. The synthetic user (:mod:`.synthetic`) uses the same draws and
+the same steering functions, so the offline plan and the rendered user agree.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from wamrt.task import ArmTask, Task
+
+RAISE_DETECT_FRACTION = 0.72  # part of the raise after which the hand is "clearly above the head" (measured)
+POSTURE_WINDOW_S = 2.0  # the FSM's posture window: the wheel posture within it, p_h0 is taken at its end
+HOLD_S = 0.5  # the gesture's hold time (the tracker's default)
+
+
+@dataclass(frozen=True)
+class Skill:
+    """How one person intervenes. Distances in metres, times in seconds; ``*_sd`` are standard deviations."""
+
+    name: str
+    lead_m: float  # tool-to-first-bottle distance along the line at which they decide to stop the robot
+    lead_sd_m: float
+    reaction_s: float  # decision -> hand starts going up
+    raise_s: float  # hand from low to above the head
+    hold_s: float  # hand held above the head (must exceed the gesture's hold time)
+    posture_s: float  # from lowering the hand to the wheel posture
+    settle_s: float  # still in the posture after the FSM took p_h0, before steering
+    end_dwell_s: float  # still at the end of the detour before raising the hand again
+    lower_s: float  # hands back down after the release
+    margin_m: float  # lateral distance from the bottle centres they aim for
+    margin_sd_m: float
+    wide_p: float  # probability of a long detour
+    wide_m: float  # mean extra lateral excursion of a long detour
+    approach_m: float  # how far before the first bottle they are out at full margin
+    rejoin_m: float  # how far past the exit via point they come back to the line (the return leg's run)
+    rejoin_sd_m: float
+    offset_sd_m: float  # lateral error of the end point
+    speed_mps: float  # mean speed of a sub-movement
+    blend_s: float  # the next sub-movement starts this long before the previous one ends (0 = one after another)
+    overshoot: float  # mean fractional overshoot of a sub-movement, corrected after ``latency_s``
+    latency_s: float  # visuomotor delay before a correction
+    tremor_m: float  # amplitude of the hand's tremor
+    noise_m: float  # tracking noise per sample (sd, per axis)
+    timing_sd: float  # relative sd of every duration, per trial
+
+
+PRESETS: dict[str, Skill] = {
+    "first_time": Skill(
+        "first_time", lead_m=0.27, lead_sd_m=0.06, reaction_s=0.6, raise_s=0.9, hold_s=1.0, posture_s=1.1,
+        settle_s=0.5, end_dwell_s=0.5, lower_s=0.9, margin_m=0.13, margin_sd_m=0.04, wide_p=0.2, wide_m=0.12,
+        approach_m=0.03, rejoin_m=0.16, rejoin_sd_m=0.05, offset_sd_m=0.02, speed_mps=0.08, blend_s=0.1,
+        overshoot=0.15, latency_s=0.3, tremor_m=0.003, noise_m=0.0015, timing_sd=0.2,
+    ),
+    "intermediate": Skill(
+        "intermediate", lead_m=0.29, lead_sd_m=0.035, reaction_s=0.45, raise_s=0.7, hold_s=0.9, posture_s=0.9,
+        settle_s=0.4, end_dwell_s=0.35, lower_s=0.8, margin_m=0.125, margin_sd_m=0.022, wide_p=0.06,
+        wide_m=0.08, approach_m=0.04, rejoin_m=0.13, rejoin_sd_m=0.025, offset_sd_m=0.012, speed_mps=0.1,
+        blend_s=0.3, overshoot=0.08, latency_s=0.22, tremor_m=0.002, noise_m=0.0015, timing_sd=0.12,
+    ),
+    "practised": Skill(
+        "practised", lead_m=0.3, lead_sd_m=0.02, reaction_s=0.3, raise_s=0.55, hold_s=0.8, posture_s=0.7,
+        settle_s=0.3, end_dwell_s=0.25, lower_s=0.7, margin_m=0.125, margin_sd_m=0.01, wide_p=0.0, wide_m=0.05,
+        approach_m=0.05, rejoin_m=0.1, rejoin_sd_m=0.012, offset_sd_m=0.006, speed_mps=0.12, blend_s=0.45,
+        overshoot=0.04, latency_s=0.15, tremor_m=0.001, noise_m=0.0015, timing_sd=0.06,
+    ),
+}  # fmt: skip
+_LADDER = (0.0, 0.5, 1.0)  # familiarity of first_time, intermediate, practised
+
+
+def skill_at(familiarity: float) -> Skill:
+    """A skill between the presets: 0 = first-time user, 0.5 = intermediate, 1 = practised (piecewise linear)."""
+    f = float(np.clip(familiarity, 0.0, 1.0))
+    presets = list(PRESETS.values())
+    k = 0 if f <= _LADDER[1] else 1
+    w = (f - _LADDER[k]) / (_LADDER[k + 1] - _LADDER[k])
+    lo, hi = presets[k], presets[k + 1]
+    names = [fl.name for fl in fields(Skill) if fl.name != "name"]
+    values = {k: (1.0 - w) * getattr(lo, k) + w * getattr(hi, k) for k in names}
+    return Skill(name=f"familiarity={f:.2f}", **values)
+
+
+def as_skill(skill: Skill | str | float) -> Skill:
+    """A :class:`Skill`, a preset's name or a familiarity in [0, 1]."""
+    if isinstance(skill, Skill):
+        return skill
+    if isinstance(skill, str):
+        try:
+            return PRESETS[skill]
+        except KeyError:
+            raise KeyError(f"unknown skill {skill!r} (presets: {', '.join(PRESETS)})") from None
+    return skill_at(float(skill))
+
+
+# -- draws -----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Timing:
+    """One trial's timing, shared by both arms (one gesture stops and releases both)."""
+
+    lead_m: float
+    reaction_s: float
+    raise_s: float
+    hold_s: float
+    posture_s: float
+    settle_s: float
+    end_dwell_s: float
+    lower_s: float
+
+    def detect_delay_s(self, hold_s: float = HOLD_S) -> float:
+        """From the start of a raise to the gesture being recognised (hand clearly up, then held)."""
+        return RAISE_DETECT_FRACTION * self.raise_s + hold_s
+
+
+@dataclass(frozen=True)
+class Timeline:
+    """Absolute times (s, the caller's clock) of one intervention's phases."""
+
+    decide: float  # the user decides to stop the robot
+    raise_start: float  # right hand starts going up
+    raised: float  # right hand at the top
+    lower_start: float  # hands start moving to the wheel posture
+    posture: float  # wheel posture reached
+    follow: float  # the FSM's posture window ends: it takes p_h0 and follows the hands from here
+    steer: float  # steering motion starts
+    release_start: float  # right hand goes up again
+    release_raised: float
+    release_lower: float  # hands go back down
+    done: float
+
+    @property
+    def steer_end(self) -> float:
+        return self.release_start
+
+
+def timeline(timing: Timing, t_decide: float, motion_s: float, hold_s: float = HOLD_S) -> Timeline:
+    """The phase times of a trial decided at *t_decide* whose steering motion lasts *motion_s*. The user holds
+    the posture until the FSM's posture window (from the recognised gesture) has ended, then settles."""
+    t1 = t_decide + timing.reaction_s
+    t2 = t1 + timing.raise_s
+    t3 = t2 + timing.hold_s
+    t4 = t3 + timing.posture_s
+    tf = max(t1 + timing.detect_delay_s(hold_s) + POSTURE_WINDOW_S, t4)
+    t5 = tf + timing.settle_s
+    t6 = t5 + motion_s + timing.end_dwell_s
+    t7 = t6 + timing.raise_s
+    t8 = t7 + timing.hold_s
+    return Timeline(t_decide, t1, t2, t3, t4, tf, t5, t6, t7, t8, t8 + timing.lower_s)
+
+
+@dataclass(frozen=True)
+class PathIntent:
+    """One arm's random choices for the detour (drawn before the tool position at the cut is known)."""
+
+    margin_in: float  # lateral distance aimed for beside the first bottle
+    margin_out: float  # ... beside the last bottle
+    approach: float  # full margin this far before the first bottle
+    exit: float  # ... until this far past the last bottle
+    rejoin: float  # back on the line this far past the exit via point
+    offset: float  # lateral error of the end point
+    overshoot: np.ndarray  # (3,) fractional overshoot of the three primary sub-movements
+    pace: np.ndarray  # (3,) duration factors of the three sub-movements
+    tremor_freq: np.ndarray  # (J,) Hz
+    tremor_amp: np.ndarray  # (J,) m
+    tremor_phase: np.ndarray  # (J, 3) rad, per axis (robot x, y; the third is the hand's height)
+    wide: bool
+
+
+def _pos(rng: np.random.Generator, mean: float, sd: float, lo: float) -> float:
+    return max(lo, float(rng.normal(mean, sd)))
+
+
+def draw_timing(skill: Skill, rng: np.random.Generator, hold_s: float = HOLD_S) -> Timing:
+    """One trial's timing; the posture always comes within the FSM's 2 s of the recognised gesture."""
+    j = np.exp(rng.normal(0.0, skill.timing_sd, 7) - 0.5 * skill.timing_sd**2)
+    raise_s = float(np.clip(skill.raise_s * j[1], 0.35, 1.5))
+    hold = float(max(hold_s + 0.25, skill.hold_s * j[2]))
+    slack = POSTURE_WINDOW_S - 0.25 - ((1.0 - RAISE_DETECT_FRACTION) * raise_s + hold - hold_s)
+    return Timing(
+        lead_m=_pos(rng, skill.lead_m, skill.lead_sd_m, 0.12),
+        reaction_s=float(np.clip(skill.reaction_s * j[0], 0.15, 1.5)),
+        raise_s=raise_s,
+        hold_s=hold,
+        posture_s=float(np.clip(skill.posture_s * j[3], 0.4, max(0.4, slack))),
+        settle_s=float(np.clip(skill.settle_s * j[4], 0.25, 1.5)),
+        end_dwell_s=float(np.clip(skill.end_dwell_s * j[5], 0.1, 1.5)),
+        lower_s=float(np.clip(skill.lower_s * j[6], 0.4, 1.5)),
+    )
+
+
+def draw_path(skill: Skill, rng: np.random.Generator) -> PathIntent:
+    """One arm's detour choices: margins (sometimes a long detour), where to rejoin, overshoot, tremor."""
+    margin = _pos(rng, skill.margin_m, skill.margin_sd_m, 0.03)
+    margin_out = _pos(rng, margin, 0.4 * skill.margin_sd_m, 0.03)
+    wide = bool(rng.random() < skill.wide_p)
+    extra = float(rng.uniform(0.5, 1.5)) * skill.wide_m if wide else 0.0
+    approach = _pos(rng, skill.approach_m, 0.35 * skill.approach_m + 0.005, -0.02)
+    exit_ = _pos(rng, skill.approach_m, 0.35 * skill.approach_m + 0.005, -0.01)
+    rejoin = _pos(rng, skill.rejoin_m, skill.rejoin_sd_m, 0.05)
+    overshoot = np.abs(rng.normal(skill.overshoot, 0.5 * skill.overshoot + 1e-9, 3))
+    pace = np.exp(rng.normal(0.0, skill.timing_sd, 3))
+    freq = np.array([rng.uniform(0.5, 1.2), rng.uniform(1.5, 3.0), rng.uniform(8.0, 11.0)])
+    amp = skill.tremor_m * np.array([1.0, 0.5, 0.25]) * rng.uniform(0.7, 1.3, 3)
+    phase = rng.uniform(0.0, 2.0 * math.pi, (3, 3))
+    return PathIntent(
+        margin_in=margin + extra, margin_out=margin_out + extra, approach=approach, exit=exit_,
+        rejoin=rejoin, offset=float(rng.normal(0.0, skill.offset_sd_m)), overshoot=overshoot, pace=pace,
+        tremor_freq=freq, tremor_amp=amp, tremor_phase=phase, wide=wide,
+    )  # fmt: skip
+
+
+# -- steering --------------------------------------------------------------------------------------
+
+
+def min_jerk(s: np.ndarray) -> np.ndarray:
+    """Minimum-jerk profile 10s³ − 15s⁴ + 6s⁵ of normalised time, clipped to [0, 1]."""
+    s = np.clip(s, 0.0, 1.0)
+    return s**3 * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+@dataclass(frozen=True)
+class Steering:
+    """The intended tool motion as a function of the time since the FSM took p_h0: superposed minimum-jerk
+    sub-movements (after ``settle_s``) plus tremor. ``displacement(0) = 0``; the motion ends at
+    ``start + Σ deltas``."""
+
+    start: np.ndarray  # (2,) tool position when steering starts (the cut point)
+    deltas: np.ndarray  # (K, 2) sub-movement displacements
+    onsets: np.ndarray  # (K,) s after the settle
+    durations: np.ndarray  # (K,)
+    settle_s: float
+    tremor_freq: np.ndarray
+    tremor_amp: np.ndarray
+    tremor_phase: np.ndarray  # (J, 3)
+    vias: np.ndarray  # (V, 2) intended via points, the last one is the end
+
+    @property
+    def motion_s(self) -> float:
+        """Duration of the motion itself (from the end of the settle)."""
+        return float(np.max(self.onsets + self.durations))
+
+    @property
+    def end(self) -> np.ndarray:
+        return self.start + self.deltas.sum(axis=0)
+
+    def clean(self, tau: np.ndarray) -> np.ndarray:
+        """(…, 2) displacement of the sub-movements alone at times *tau* since p_h0."""
+        tau = np.asarray(tau, dtype=float)
+        s = (tau[..., None] - self.settle_s - self.onsets) / self.durations
+        return min_jerk(s) @ self.deltas
+
+    def tremor(self, tau: np.ndarray) -> np.ndarray:
+        """(…, 3) tremor (robot x, y and the hand's height), zero at tau = 0."""
+        return tremor(self.tremor_freq, self.tremor_amp, self.tremor_phase, tau)
+
+    def displacement(self, tau: np.ndarray) -> np.ndarray:
+        """(…, 2) intended tool displacement (sub-movements + tremor) at times *tau* since p_h0."""
+        return self.clean(tau) + self.tremor(tau)[..., :2]
+
+
+def tremor(freq: np.ndarray, amp: np.ndarray, phase: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """(…, 3) sum of sinusoids per axis (robot x, y, the hand's height) at times *tau*, zero at tau = 0."""
+    tau = np.asarray(tau, dtype=float)[..., None, None]
+    wave = np.sin(2.0 * math.pi * freq[:, None] * tau + phase) - np.sin(phase)
+    return (amp[:, None] * wave).sum(axis=-2)
+
+
+def line_frame(arm_task: ArmTask, side: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(origin, along unit, outward unit) of the arm's line; outward points to the detour side.
+
+    By default the detour goes the way a hand moved towards the camera moves the tool (robot +x for arm 1,
+    −x for arm 2: both hands push forward together in the dual task); *side* = ±1 picks the normal's sign.
+    """
+    a0 = np.asarray(arm_task.start, dtype=float)
+    u = np.subtract(arm_task.end, arm_task.start).astype(float)
+    u /= np.linalg.norm(u)
+    n = np.array([-u[1], u[0]])
+    forward = (np.asarray(arm_task.camera_to_robot) @ np.array([0.0, 0.0, -1.0]))[:2]
+    pick = side if side is not None else (1 if float(n @ forward) >= 0.0 else -1)
+    return a0, u, n * (1.0 if pick >= 0 else -1.0)
+
+
+def build_steering(
+    arm_task: ArmTask, start: np.ndarray, intent: PathIntent, skill: Skill, settle_s: float, side: int | None = None
+) -> Steering:
+    """The detour from *start* (the tool at the cut) around the bottles still ahead, back to the line."""
+    origin, u, n = line_frame(arm_task, side)
+    start = np.asarray(start, dtype=float)
+    a_c = float((start - origin) @ u)
+    along = (arm_task.bottle_xy - origin) @ u
+    span = float(np.linalg.norm(np.subtract(arm_task.end, arm_task.start)))
+    ahead = along[along > a_c - 0.02]
+    if ahead.size:
+        a_in = max(float(ahead.min()) - intent.approach, a_c + 0.02)
+        a_out = max(float(ahead.max()) + intent.exit, a_in + 0.02)
+        a_end = min(a_out + intent.rejoin, max(span - 0.03, a_out + 0.03))
+        coords = [(a_in, intent.margin_in), (a_out, intent.margin_out), (a_end, intent.offset)]
+    else:
+        a_end = min(a_c + intent.rejoin, max(span - 0.03, a_c + 0.03))
+        coords = [(0.5 * (a_c + a_end), 0.5 * intent.margin_in), (a_end, intent.offset)]
+    vias = np.array([origin + a * u + b * n for a, b in coords])
+    legs = np.diff(np.vstack([start, vias]), axis=0)
+    k = len(legs)
+    dist = np.linalg.norm(legs, axis=1)
+    dur = np.maximum(0.35, (0.25 + dist / skill.speed_mps) * intent.pace[:k])
+    onsets = np.concatenate([[0.0], np.cumsum(dur[:-1] - np.minimum(skill.blend_s, 0.5 * dur[:-1]))])
+    o = intent.overshoot[:k, None]
+    corr_dur = np.maximum(0.3, 0.5 * dur)
+    deltas = np.vstack([legs * (1.0 + o), -legs * o])
+    return Steering(
+        start=start, deltas=deltas, onsets=np.concatenate([onsets, onsets + dur + skill.latency_s]),
+        durations=np.concatenate([dur, corr_dur]), settle_s=settle_s, tremor_freq=intent.tremor_freq,
+        tremor_amp=intent.tremor_amp, tremor_phase=intent.tremor_phase, vias=vias,
+    )  # fmt: skip
+
+
+# -- the intervention ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Intervention:
+    """One arm's planned intervention. ``path`` is what the FSM records at ``rate_hz`` while following, from
+    p_h0 at the end of the posture window (``path[0]`` = the cut point) to the recognised release gesture;
+    ``clean`` the same without tremor and noise; ``t`` from p_h0."""
+
+    arm: str
+    decide: int  # index of the tool when the user decides
+    trigger: int  # index of the tool when the right hand starts going up
+    cut: int  # I_cut: the last executed point when the gesture is recognised
+    timing: Timing
+    timeline: Timeline  # on the trajectory's clock (point k is sent at k / rate_hz)
+    steering: Steering
+    t: np.ndarray  # (M,) s since p_h0
+    path: np.ndarray  # (M, 2)
+    clean: np.ndarray  # (M, 2)
+    rate_hz: float
+
+    @property
+    def end(self) -> np.ndarray:
+        """Where the intended detour ends (near the line past the last bottle)."""
+        return self.steering.end
+
+
+def _decision_index(line: np.ndarray, arm_task: ArmTask, lead_m: float) -> int:
+    first = arm_task.bottle_xy[0]
+    u = np.subtract(arm_task.end, arm_task.start)
+    u = u / np.linalg.norm(u)
+    gap = (first - line) @ u
+    hits = np.flatnonzero(gap <= lead_m)
+    return int(hits[0]) if hits.size else len(line) - 1
+
+
+def follow_samples(duration_s: float, rate_hz: float) -> np.ndarray:
+    """Sample times 0, 1/rate, … covering *duration_s* (the FSM's ticks while following)."""
+    return np.arange(math.ceil(duration_s * rate_hz) + 1) / rate_hz
+
+
+def plan_task(
+    task: Task,
+    skill: Skill | str | float,
+    rng: np.random.Generator,
+    *,
+    n_points: int | None = None,
+    rate_hz: float | None = None,
+    hold_s: float = HOLD_S,
+    sides: dict[str, int] | None = None,
+) -> dict[str, Intervention]:
+    """One intervention per arm of *task*, with one shared decision, cut and release (one gesture for both)."""
+    skill = as_skill(skill)
+    n = n_points or task.n_points
+    rate = rate_hz or task.rate_hz
+    timing = draw_timing(skill, rng, hold_s)
+    intents = [draw_path(skill, rng) for _ in task.arms]
+    lines = [a.line(n) for a in task.arms]
+    decide = min(_decision_index(line, a, timing.lead_m) for line, a in zip(lines, task.arms, strict=True))
+    t_trigger = decide / rate + timing.reaction_s
+    trigger = min(math.floor(t_trigger * rate + 1e-9), n - 1)
+    cut = min(math.floor((t_trigger + timing.detect_delay_s(hold_s)) * rate + 1e-9), n - 1)
+    sides = sides or {}
+    steerings = [
+        build_steering(a, line[cut], intent, skill, timing.settle_s, sides.get(a.arm))
+        for a, line, intent in zip(task.arms, lines, intents, strict=True)
+    ]
+    motion = max(s.motion_s for s in steerings)
+    tl = timeline(timing, decide / rate, motion, hold_s)
+    t = follow_samples(tl.release_start + timing.detect_delay_s(hold_s) - tl.follow, rate)
+    out: dict[str, Intervention] = {}
+    for a, steering in zip(task.arms, steerings, strict=True):
+        clean = steering.start + steering.clean(t)
+        noise = rng.normal(0.0, skill.noise_m, (len(t), 2))
+        noise[0] = 0.0
+        path = steering.start + steering.displacement(t) + noise
+        out[a.arm] = Intervention(a.arm, decide, trigger, cut, timing, tl, steering, t, path, clean, rate)
+    return out
+
+
+def plan_intervention(
+    arm_task: ArmTask,
+    skill: Skill | str | float,
+    rng: np.random.Generator,
+    n_points: int = 100,
+    rate_hz: float = 10.0,
+    *,
+    hold_s: float = HOLD_S,
+    side: int | None = None,
+) -> Intervention:
+    """One arm's intervention on its own (the single task, or one arm considered alone)."""
+    task = Task("single", (arm_task,), n_points=n_points, rate_hz=rate_hz)
+    sides = {arm_task.arm: side} if side is not None else None
+    return plan_task(task, skill, rng, hold_s=hold_s, sides=sides)[arm_task.arm]
+
+
+# -- the corrected sample --------------------------------------------------------------------------
+
+
+def segment_distances(points: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """(B,) smallest distance from each centre to the polyline through *points* (segments included)."""
+    p = np.asarray(points, dtype=float)
+    c = np.asarray(centres, dtype=float).reshape(-1, 2)
+    if len(p) == 1:
+        return np.linalg.norm(c - p[0], axis=1)
+    a, b = p[:-1], p[1:]
+    ab = b - a
+    ll = np.maximum((ab * ab).sum(axis=1), 1e-18)
+    rel = c[:, None, :] - a[None]
+    s = np.clip((rel * ab).sum(axis=-1) / ll, 0.0, 1.0)
+    closest = a[None] + s[..., None] * ab[None]
+    return np.linalg.norm(c[:, None, :] - closest, axis=-1).min(axis=1)
+
+
+def bottle_names(arm_task: ArmTask) -> list[str]:
+    """The bottles' names in the order of :attr:`ArmTask.bottle_xy` (the order the line meets them)."""
+    names = list(arm_task.bottles)
+    along = (np.array([arm_task.bottles[k] for k in names]) - np.asarray(arm_task.start)) @ np.subtract(
+        arm_task.end, arm_task.start
+    )
+    return [names[i] for i in np.argsort(along)]
+
+
+def path_length(points: np.ndarray) -> float:
+    """Length of the polyline through *points* (m)."""
+    return float(np.linalg.norm(np.diff(np.asarray(points, dtype=float), axis=0), axis=1).sum())
+
+
+def connect_index(original: np.ndarray, point: np.ndarray, cut: int) -> int:
+    """I_con: the original point after the cut nearest to *point* (the modified segment's last point)."""
+    d = np.linalg.norm(original[cut + 1 :] - point, axis=1)
+    return cut + 1 + int(np.argmin(d)) if d.size else len(original) - 1
+
+
+@dataclass(frozen=True)
+class CorrectedSample:
+    """One arm's corrected trajectory: ``points`` = original[:cut+1] ++ modified ++ original[connect:]."""
+
+    arm: str
+    points: np.ndarray  # (N, 2)
+    original: np.ndarray  # (n, 2)
+    cut: int  # I_cut, the last executed original point
+    connect: int  # I_con, the original point nearest to the modified segment's last point
+    modified: np.ndarray  # (M, 2) the points recorded while following (after the cut point itself)
+    clearance: np.ndarray  # (B,) smallest distance of the tool path from each bottle centre, line order
+    knocked: tuple[str, ...]  # bottles whose centre the tool came within ``task.clearance`` of
+    length: float  # tool path length (m)
+    intervention: Intervention | None = None  # the plan it came from (None when recorded from a rollout)
+
+
+def assemble(
+    arm_task: ArmTask,
+    original: np.ndarray,
+    cut: int,
+    recorded: np.ndarray,
+    clearance: float,
+    plan: Intervention | None = None,
+) -> CorrectedSample:
+    """Algorithm 1's three segments from the points recorded while following (``recorded[0]`` = cut point)."""
+    modified = np.asarray(recorded, dtype=float)[1:]
+    last = modified[-1] if len(modified) else original[cut]
+    con = connect_index(original, last, cut)
+    points = np.vstack([original[: cut + 1], modified, original[con:]])
+    names = bottle_names(arm_task)
+    dist = segment_distances(points, arm_task.bottle_xy)
+    knocked = tuple(k for k, d in zip(names, dist, strict=True) if d < clearance)
+    return CorrectedSample(arm_task.arm, points, original, cut, con, modified, dist, knocked, path_length(points), plan)
+
+
+def corrected_sample(
+    task: Task, skill: Skill | str | float, rng: np.random.Generator, *, hold_s: float = HOLD_S
+) -> dict[str, CorrectedSample]:
+    """The trajectory Algorithm 1 produces per arm when the robot follows the hands instantly."""
+    plans = plan_task(task, skill, rng, hold_s=hold_s)
+    out: dict[str, CorrectedSample] = {}
+    for a in task.arms:
+        plan = plans[a.arm]
+        out[a.arm] = assemble(a, a.line(task.n_points), plan.cut, plan.path, task.clearance, plan)
+    return out
