@@ -27,7 +27,7 @@ class JsonlSource(SkeletonSource):
             raise WamrtError(f"{options.file}: no skeleton frames")
         self.t0 = frames[0].stamp
         self.duration = frames[-1].stamp - self.t0
-        self.rate_hz = len(frames) / self.duration if self.duration > 0 else 30.0
+        self.rate_hz = (len(frames) - 1) / self.duration if self.duration > 0 else 30.0
         self.loop, self.speed = options.loop, options.speed
         self.source_id = f"jsonl:{options.file}"
         self._i = 0
@@ -36,7 +36,8 @@ class JsonlSource(SkeletonSource):
     def step(self, t: float) -> Step:
         now = self.t0 + t * self.speed - self._offset
         frame, events = None, []
-        while self._i < len(self.items) and self.items[self._i].stamp <= now:
+        # Every frame is played (one per step: a late step catches up on the next, nothing is dropped).
+        while frame is None and self._i < len(self.items) and self.items[self._i].stamp <= now + 1e-6:
             item = self.items[self._i]
             self._i += 1
             if isinstance(item, GestureEvent):

@@ -1,0 +1,110 @@
+"""REPS: the dual and its root, affine invariance, KL = ε, degenerate cases, batch = scalar, weighted ML."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from wamrt.learning.reps import (
+    dual,
+    dual_grad,
+    effective_sample_size,
+    normalise,
+    regularise,
+    sample_kl,
+    weighted_ml,
+    weights,
+    weights_batch,
+)
+
+
+@pytest.fixture
+def returns() -> np.ndarray:
+    return np.random.default_rng(0).normal(-1.0, 0.3, 200)
+
+
+@pytest.mark.parametrize("epsilon", [0.1, 0.5, 1.0])
+def test_weights_are_invariant_under_affine_maps(returns, epsilon):
+    base = weights(returns, epsilon)
+    for a, b in ((3.0, -7.0), (0.01, 100.0), (250.0, 0.0)):
+        other = weights(a * returns + b, epsilon)
+        np.testing.assert_allclose(other.p, base.p, atol=1e-12)
+        assert other.eta == pytest.approx(a * base.eta, rel=1e-8)
+
+
+@pytest.mark.parametrize("epsilon", [0.05, 0.5, 1.0, 2.0])
+def test_sample_kl_equals_epsilon_at_the_optimum(returns, epsilon):
+    w = weights(returns, epsilon)
+    assert w.p.sum() == pytest.approx(1.0)
+    assert sample_kl(w.p) == pytest.approx(epsilon, abs=1e-8)
+    assert w.kl == pytest.approx(epsilon, abs=1e-8)
+    # and η minimises the dual: g'(η) = 0, g convex
+    r, span = normalise(returns)
+    eta = w.eta / span
+    assert dual_grad(eta, r, epsilon) == pytest.approx(0.0, abs=1e-8)
+    assert dual(eta, r, epsilon) < min(dual(1.05 * eta, r, epsilon), dual(eta / 1.05, r, epsilon))
+
+
+def test_dual_grad_is_the_derivative_of_the_dual(returns):
+    r, _ = normalise(returns)
+    for eta in (0.05, 0.3, 2.0):
+        h = 1e-6 * eta
+        numeric = (dual(eta + h, r, 0.7) - dual(eta - h, r, 0.7)) / (2 * h)
+        assert dual_grad(eta, r, 0.7) == pytest.approx(numeric, rel=1e-6)
+
+
+def test_five_rollouts_more_concentrated_with_larger_epsilon():
+    r = np.array([-2.1, -2.5, -0.3, -0.35, -1.9])
+    w05, w1 = weights(r, 0.5), weights(r, 1.0)
+    assert effective_sample_size(w1.p) < effective_sample_size(w05.p)
+    assert np.argmax(w05.p) == 2 and w1.p[2] > w05.p[2]
+    # ε ≥ log 5: no interior optimum, all weight on the best
+    w = weights(r, 1.7)
+    np.testing.assert_allclose(w.p, [0, 0, 1, 0, 0], atol=1e-12)
+
+
+def test_ties_and_flat_returns():
+    w = weights(np.full(6, -1.0), 0.5)
+    np.testing.assert_allclose(w.p, np.full(6, 1 / 6))
+    assert w.eta == np.inf
+    tied_best = weights(np.array([-1.0, 0.0, 0.0, -2.0]), 1.0)  # ε ≥ log(4/2): the two best share
+    np.testing.assert_allclose(tied_best.p, [0, 0.5, 0.5, 0], atol=1e-12)
+
+
+def test_batch_solver_matches_scalar_solver():
+    rng = np.random.default_rng(1)
+    batch = rng.normal(0, 1, (7, 3, 40)) * rng.uniform(0.01, 10, (7, 3, 1))
+    batch[0, 0] = -1.0  # flat
+    batch[0, 1, :] = np.arange(40.0)  # ε below log 40: interior
+    for epsilon in (0.2, 1.0, 3.0):
+        got = weights_batch(batch, epsilon)
+        assert got.p.shape == batch.shape and got.eta.shape == batch.shape[:-1]
+        for idx in np.ndindex(batch.shape[:-1]):
+            ref = weights(batch[idx], epsilon)
+            np.testing.assert_allclose(got.p[idx], ref.p, atol=1e-7)
+
+
+def test_inputs_are_not_mutated(returns):
+    before = returns.copy()
+    weights(returns, 0.5)
+    weights_batch(returns[None], 0.5)
+    np.testing.assert_array_equal(returns, before)
+
+
+def test_weighted_ml_matches_numpy():
+    rng = np.random.default_rng(2)
+    theta = rng.normal(size=(50, 4))
+    p = rng.uniform(size=50)
+    p /= p.sum()
+    mean, cov = weighted_ml(theta, p)
+    np.testing.assert_allclose(mean, np.average(theta, axis=0, weights=p))
+    np.testing.assert_allclose(cov, np.cov(theta, rowvar=False, aweights=p), atol=1e-12)
+    _, plain = weighted_ml(theta, p, unbiased=False)
+    np.testing.assert_allclose(plain, np.cov(theta, rowvar=False, aweights=p, bias=True), atol=1e-12)
+    # batched over a leading axis, one sample carrying all the weight → zero covariance
+    one_hot = np.zeros((2, 50))
+    one_hot[:, 3] = 1.0
+    m2, c2 = weighted_ml(np.stack([theta, theta]), one_hot)
+    np.testing.assert_allclose(m2, theta[[3, 3]])
+    np.testing.assert_allclose(c2, 0.0)
+    np.testing.assert_allclose(np.diag(regularise(c2[0], 0.01)), 1e-4 + 1e-10)

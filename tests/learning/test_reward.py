@@ -1,0 +1,100 @@
+"""Eq. 5 from geometry: path length, segment-exact bottle test, dual-task halving, the fast kernel."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from wamrt.learning.reward import (
+    bottles_knocked,
+    evaluate,
+    path_length,
+    polyline_distance,
+    reward,
+    terms_time_major,
+)
+from wamrt.task import DUAL, SINGLE
+
+
+def detour(amplitude: float, n: int = 100) -> np.ndarray:
+    """The single-arm line bent sideways by *amplitude* between y = 0.15 and y = −0.35 (smooth ramps)."""
+    line = SINGLE.arms[0].line(n)
+    y = line[:, 1]
+    bump = np.clip((0.25 - np.abs(y + 0.1)) / 0.1, 0.0, 1.0)
+    out = line.copy()
+    out[:, 0] += amplitude * (3 * bump**2 - 2 * bump**3)
+    return out
+
+
+def test_straight_line_length_bottles_and_reward():
+    line = SINGLE.arms[0].line()
+    assert path_length(line) == pytest.approx(0.8)
+    assert bottles_knocked(line, SINGLE.arms[0].bottle_xy, SINGLE.clearance) == 2
+    assert reward(SINGLE, line) == pytest.approx(-0.1 * 0.8 - 2)
+    terms = evaluate(SINGLE, detour(0.12))
+    assert terms.knocked == 0 and terms.success
+    assert terms.reward == pytest.approx(-0.1 * path_length(detour(0.12)))
+
+
+def test_polyline_distance_is_the_segment_distance():
+    rng = np.random.default_rng(3)
+    paths = rng.uniform(-1, 1, (20, 6, 2))
+    point = np.array([0.1, -0.2])
+    dense = np.concatenate([a + np.linspace(0, 1, 2001)[:, None] * (b - a) for a, b in zip(paths[:, :-1].reshape(-1, 2),
+                            paths[:, 1:].reshape(-1, 2), strict=True)]).reshape(20, 5 * 2001, 2)  # fmt: skip
+    brute = np.linalg.norm(dense - point, axis=-1).min(axis=-1)
+    np.testing.assert_allclose(polyline_distance(paths, point), brute, atol=2e-3)
+    assert np.all(polyline_distance(paths, point) <= brute + 1e-12)
+
+
+def test_a_segment_between_far_vertices_still_knocks():
+    # two points 0.2 m either side of bottle C1: no vertex within the clearance, the segment crosses the bottle
+    path = np.array([[0.5, 0.2], [0.5, -0.1]])
+    assert np.linalg.norm(path - [0.5, 0.0], axis=1).min() > SINGLE.clearance
+    assert bottles_knocked(path, np.array([[0.5, 0.0]]), SINGLE.clearance) == 1
+    # passing at clearance + 1 mm misses, at clearance − 1 mm hits
+    for off, hit in ((SINGLE.clearance + 1e-3, 0), (SINGLE.clearance - 1e-3, 1)):
+        p = np.array([[0.5 + off, 0.3], [0.5 + off, -0.3]])
+        assert bottles_knocked(p, np.array([[0.5, 0.0]]), SINGLE.clearance) == hit
+
+
+def test_batches_of_trajectories():
+    batch = np.stack([SINGLE.arms[0].line(), detour(0.05), detour(0.12), detour(-0.2)])
+    terms = evaluate(SINGLE, batch)
+    assert terms.reward.shape == (4,)
+    np.testing.assert_array_equal(terms.knocked, [2, 2, 0, 0])
+    np.testing.assert_array_equal(terms.success, [False, False, True, True])
+    assert terms.reward[2] > terms.reward[3]  # the smaller detour is shorter
+
+
+def test_dual_task_halves_length_and_bottles():
+    a1, a2 = DUAL.arms
+    straight = {"arm1": a1.line(), "arm2": a2.line()}
+    assert reward(DUAL, straight) == pytest.approx(0.5 * (-0.1 * 1.6 - 4))
+    mirrored = np.column_stack([1.0 - detour(0.12)[:, 0], -detour(0.12)[:, 1]])  # arm 2's frame
+    terms = evaluate(DUAL, {"arm1": detour(0.12), "arm2": a2.line()})
+    assert terms.knocked == 1.0 and not terms.success
+    both = evaluate(DUAL, [detour(0.12), mirrored])
+    assert both.success and both.length == pytest.approx(path_length(detour(0.12)))
+
+
+def test_third_coordinate_counts_in_length_not_in_bottles():
+    path = np.column_stack([detour(0.12), np.linspace(0.15, 0.45, 100)])
+    assert path_length(path) == pytest.approx(np.hypot(path_length(detour(0.12)), 0.0), rel=0.2)
+    assert path_length(path) > path_length(detour(0.12))
+    assert evaluate(SINGLE, path).success
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_fast_kernel_matches_reference(dtype):
+    rng = np.random.default_rng(7)
+    amps = rng.uniform(0.06, 0.09, 400)  # around the clearance: many need the exact segment test
+    paths = np.stack([detour(a, 60) for a in amps]) + rng.normal(0, 0.004, (400, 60, 2))
+    paths[:50, ::2] += rng.normal(0, 0.03, (50, 30, 2))  # long segments
+    bottles = SINGLE.arms[0].bottle_xy
+    coords = np.ascontiguousarray(paths.transpose(2, 1, 0)).astype(dtype)
+    length, hits = terms_time_major(coords, bottles, SINGLE.clearance)
+    ref = bottles_knocked(paths.astype(dtype).astype(float), bottles, SINGLE.clearance)
+    np.testing.assert_allclose(length, path_length(paths), rtol=1e-5 if dtype == np.float32 else 1e-12)
+    assert 0 < ref.sum() < 2 * len(paths)  # both outcomes occur
+    np.testing.assert_array_equal(hits, ref)

@@ -1,0 +1,193 @@
+"""Autonomous learning (AL) and human-guided autonomous learning (HGAL): REPS over DMP parameters.
+
+Each update draws K rollouts θ_k ~ N(μ, Σ) (DMP parameters, metres), rolls them out with the linear map,
+scores them with eq. 5, weights them with REPS (eq. 3) and refits the Gaussian by weighted maximum likelihood,
+Σ then regularised by a floor on the exploration standard deviation (reference/learning.md §2). AL starts
+from the straight line with Σ0 = σ0²·I; HGAL starts from the HGL result with Σ0 the spread of the user's
+samples in parameter space.
+
+:func:`al` runs S independent simulations at once, in blocks of simulations (arrays (n, D, K): one batched
+Cholesky, one rollout matmul per coordinate and chunk, one vectorised η solve, one batched weighted ML per
+block); :func:`al_reference` is the same math as a plain loop over one simulation (float64, scalar brentq,
+the readable reward functions), for checks and timing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from wamrt.task import Task
+
+from . import reps
+from .batch import TaskModel, evaluate_params, initial_mean, params_of, standard_normal, task_model, trajectories
+from .dmp import DMP
+from .hgl import HGLResult, hgl
+from .reward import evaluate
+from .sample import Sample
+
+Seed = int | np.random.Generator | np.random.SeedSequence | None
+BLOCK_COLUMNS = 16384  # rollouts sampled, evaluated and refitted together (several simulations per block)
+
+
+@dataclass(frozen=True)
+class ALConfig:
+    """AL settings: K = ``rollouts`` per update, U = ``updates``; exploration and REPS constants."""
+
+    rollouts: int = 20
+    updates: int = 100
+    sigma0: float = 0.05  # initial exploration std of every parameter (m)
+    epsilon: float = 0.75  # REPS KL bound
+    floor: float = 0.01  # std added (in quadrature) to Σ after every update (m)
+    unbiased: bool = True  # weighted-ML normaliser 1 − Σp² (else plain ML)
+    dtype: str = "float32"  # samples, rollouts, rewards (means, covariances and REPS stay float64)
+    dmp: DMP = field(default_factory=DMP)
+
+
+# The settings that reproduce the paper's Table 2 pattern in reference/learning.md §8: small exploration, plain ML,
+# no floor (the covariance collapses at few rollouts).
+PAPER_LIKE = ALConfig(sigma0=0.02, epsilon=1.0, floor=0.0, unbiased=False)
+
+
+@dataclass(frozen=True, eq=False)
+class ALResult:
+    """Final Gaussians and learning curves of S simulations."""
+
+    mean: np.ndarray  # (S, D)
+    cov: np.ndarray  # (S, D, D)
+    curve: np.ndarray  # (S, U + 1) eq. 5 reward of the mean's rollout before the first and after every update
+    rollout_reward: np.ndarray  # (S, U) mean reward of each update's rollouts
+    knocked: np.ndarray  # (S,) bottles knocked by the final mean (scaled as in eq. 5)
+    config: ALConfig
+
+    @property
+    def success(self) -> np.ndarray:
+        """(S,) the final mean trajectory knocks no bottle."""
+        return self.knocked == 0
+
+    @property
+    def reward(self) -> np.ndarray:
+        """(S,) eq. 5 reward of the final mean trajectory."""
+        return self.curve[:, -1]
+
+    def trajectories(self, task: Task) -> dict[str, np.ndarray]:
+        """Final mean trajectories per arm (S, T, 2)."""
+        return trajectories(task_model(task, self.config.dmp), self.mean)
+
+
+def generator(seed: Seed) -> np.random.Generator:
+    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+
+
+def _cholesky(cov: np.ndarray) -> np.ndarray:
+    """Batched lower Cholesky factors; falls back to a clipped eigen-factor where Σ is not numerically PD."""
+    try:
+        return np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        w, v = np.linalg.eigh(cov)
+        return v * np.sqrt(np.maximum(w, 1e-12))[..., None, :]
+
+
+def _initial(model: TaskModel, config: ALConfig, sims: int, mean: np.ndarray | None, cov: np.ndarray | None):
+    d = model.dim
+    mu = initial_mean(model) if mean is None else np.asarray(mean, dtype=float)
+    sigma = config.sigma0**2 * np.eye(d) if cov is None else np.asarray(cov, dtype=float)
+    return np.broadcast_to(mu, (sims, d)).copy(), np.broadcast_to(sigma, (sims, d, d)).copy()
+
+
+def al(
+    task: Task,
+    config: ALConfig = ALConfig(),
+    rng: Seed = None,
+    sims: int = 1,
+    mean: np.ndarray | None = None,
+    cov: np.ndarray | None = None,
+) -> ALResult:
+    """Run S = ``sims`` independent AL simulations together, from ``mean`` (D,)|(S, D) and ``cov``
+    (D, D)|(S, D, D) (default: the straight line and σ0²·I)."""
+    rng = generator(rng)
+    model = task_model(task, config.dmp)
+    dtype = np.dtype(config.dtype)
+    mu, sigma = _initial(model, config, sims, mean, cov)
+    s, d, k, u_max = sims, model.dim, config.rollouts, config.updates
+    curve = np.empty((s, u_max + 1))
+    rollout_reward = np.empty((s, u_max))
+    curve[:, 0], knocked = evaluate_params(model, mu.T)
+    blk = max(1, min(s, BLOCK_COLUMNS // k))  # simulations per block: keeps the (D, blk·K) arrays in cache
+    for u in range(u_max):
+        for b0 in range(0, s, blk):
+            b = slice(b0, min(b0 + blk, s))
+            n = b.stop - b.start
+            chol = _cholesky(sigma[b]).astype(dtype)
+            eps = standard_normal(rng, (n, d, k), dtype)
+            theta = mu[b].astype(dtype)[:, :, None] + chol @ eps  # θ_k ~ N(μ, Σ), (n, D, K)
+            columns = np.ascontiguousarray(theta.transpose(1, 0, 2)).reshape(d, n * k)
+            rewards = evaluate_params(model, columns)[0].reshape(n, k)  # eq. 5
+            w = reps.weights_batch(rewards, config.epsilon)  # eq. 3
+            mu[b], sigma[b] = reps.weighted_ml_columns(theta, w.p, config.unbiased)
+            sigma[b] = reps.regularise(sigma[b], config.floor)
+            rollout_reward[b, u] = rewards.mean(axis=1)
+        curve[:, u + 1], knocked = evaluate_params(model, mu.T)
+    return ALResult(mu, sigma, curve, rollout_reward, knocked, config)
+
+
+def al_reference(
+    task: Task,
+    config: ALConfig = ALConfig(),
+    rng: Seed = None,
+    mean: np.ndarray | None = None,
+    cov: np.ndarray | None = None,
+) -> ALResult:
+    """One AL simulation as a plain loop: the math of :func:`al` with no batching (float64, brentq, the
+    readable eq. 5 functions). Draws the same random numbers as ``al(..., sims=1)`` with ``dtype`` float64."""
+    rng = generator(rng)
+    model = task_model(task, config.dmp)
+    mu, sigma = (a[0] for a in _initial(model, config, 1, mean, cov))
+    d, k = model.dim, config.rollouts
+    curve, rollout_reward = [float(evaluate(task, trajectories(model, mu)).reward)], []
+    for _ in range(config.updates):
+        chol = _cholesky(sigma)
+        eps = standard_normal(rng, (1, d, k), config.dtype)[0].astype(float)
+        theta = mu[:, None] + chol @ eps  # (D, K)
+        rewards = evaluate(task, trajectories(model, theta.T)).reward  # eq. 5, per rollout
+        w = reps.weights(rewards, config.epsilon)  # eq. 3
+        mu, sigma = reps.weighted_ml(theta.T, w.p, config.unbiased)
+        sigma = reps.regularise(sigma, config.floor)
+        rollout_reward.append(float(rewards.mean()))
+        curve.append(float(evaluate(task, trajectories(model, mu)).reward))
+    knocked = evaluate(task, trajectories(model, mu)).knocked
+    curves = np.array([curve]), np.array([rollout_reward])
+    return ALResult(mu[None], sigma[None], *curves, np.atleast_1d(knocked), config)
+
+
+# --- HGAL ---------------------------------------------------------------------------------------------------
+
+
+def hgal_init(
+    task: Task, samples: Sequence[Sample], result: HGLResult, dmp: DMP | None = None, floor: float = 0.01
+) -> tuple[np.ndarray, np.ndarray]:
+    """HGAL's initial Gaussian: mean = the DMP fit of the HGL trajectory; covariance = the spread of the user's
+    samples (each fitted in time-normalised form) in parameter space, plus ``floor``² on the diagonal (a few
+    samples give a rank-deficient covariance)."""
+    model = task_model(task, dmp)
+    mean = params_of(model, result.trajectories)
+    arms = [a.arm for a in task.arms]
+    fitted = np.stack([params_of(model, {arm: s.arm(arm).points for arm in arms}) for s in samples])
+    cov = np.cov(fitted, rowvar=False) if len(samples) > 1 else np.zeros((model.dim, model.dim))
+    return mean, reps.regularise(np.atleast_2d(cov), floor)
+
+
+def hgal(
+    task: Task,
+    samples: Sequence[Sample],
+    config: ALConfig = ALConfig(),
+    rng: Seed = None,
+    sims: int = 1,
+    hgl_epsilon: float = 0.5,
+) -> tuple[HGLResult, ALResult]:
+    """HGL on the samples, then AL from its result with the samples' spread as exploration (HGAL)."""
+    first = hgl(samples, task, hgl_epsilon)
+    mean, cov = hgal_init(task, samples, first, config.dmp, config.floor)
+    return first, al(task, config, rng, sims, mean, cov)

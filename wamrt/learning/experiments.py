@@ -1,0 +1,256 @@
+"""The paper's learning experiments as functions: a synthetic user's corrections, Table 2 (AL), Table 3 (HGAL).
+
+Success = the share of independent simulations whose final trajectory (the rollout of the final mean) knocks no
+bottle (eq. 5's B = 0). Every simulation of a table row runs batched in one call of :func:`wamrt.learning.al.al`;
+rows can be spread over worker processes. Seeds derive from one integer, so a table is reproducible and does not
+depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import os
+import time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import asdict, replace
+from multiprocessing import get_context
+from typing import Any
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+
+from wamrt.task import Task
+from wamrt.task import task as task_by_name
+
+from .al import ALConfig, al, hgal_init
+from .hgl import hgl
+from .sample import Sample
+
+# Rollouts per update of the paper's Table 2, and its success percentages (reference/learning.md §8).
+PAPER_ROLLOUTS = (5, 10, 15, 20, 50, 100, 200, 500, 1000)
+PAPER_TABLE2 = {
+    "single": (24, 34, 42, 75, 90, 98, 100, 100, 100),
+    "dual": (4, 12, 12, 24, 30, 42, 64, 76, 100),
+}
+
+
+def synthetic_correction(
+    original: np.ndarray,
+    rng: np.random.Generator,
+    side: float = 1.0,
+    amplitude: tuple[float, float] = (0.05, 0.16),
+    cut: tuple[int, int] = (28, 38),
+    connect: tuple[int, int] = (84, 92),
+    step: tuple[float, float] = (0.006, 0.010),
+    noise: float = 0.002,
+) -> tuple[int, np.ndarray, int, float]:
+    """One synthetic intervention on the single-arm line: (I_cut, guided points, I_con, detour amplitude).
+
+    The user stops the robot at I_cut before the first bottle, moves the tool sideways by the amplitude (to
+    ``side``), along the line past both bottles, and back to the line at I_con; the hand moves at a random
+    speed and jitters (smoothed noise of ``noise`` m).
+    """
+    i_cut = int(rng.integers(cut[0], cut[1] + 1))
+    i_con = int(rng.integers(connect[0], connect[1] + 1))
+    amp = float(rng.uniform(*amplitude))
+    p0, p3 = original[i_cut], original[i_con]
+    along = p3 - p0
+    lateral = side * np.array([1.0, 0.0])
+    p1 = p0 + 0.12 * along + amp * lateral
+    p2 = p0 + 0.88 * along + amp * lateral
+    corners = np.stack([p0, p1, p2, p3])
+    dense = np.concatenate([np.linspace(a, b, 200, endpoint=False) for a, b in itertools.pairwise(corners)])
+    dense = np.vstack([dense, p3])
+    smooth = gaussian_filter1d(dense, 25.0, axis=0, mode="nearest")
+    smooth[0], smooth[-1] = p0, p3
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(smooth, axis=0), axis=1))])
+    n = max(3, round(arc[-1] / rng.uniform(*step)))
+    s = np.linspace(0.0, arc[-1], n)
+    guided = np.stack([np.interp(s, arc, smooth[:, j]) for j in range(2)], axis=1)
+    jitter = gaussian_filter1d(rng.normal(0.0, noise * 3.0, (n, 2)), 3.0, axis=0)
+    jitter -= np.linspace(jitter[0], jitter[-1], n)  # the ends stay on the robot's path
+    return i_cut, guided + jitter, i_con, amp
+
+
+def synthetic_samples(task: Task, n: int, rng: np.random.Generator, side: float | None = None) -> list[Sample]:
+    """*n* corrected samples of the task's nominal line by one synthetic user (one detour side per user).
+
+    Arm 2 of the dual task is steered by the user's other hand: the same detour mirrored into its frame
+    (its frame is arm 1's turned 180° about z), with its own amplitude and jitter.
+    """
+    side = float(rng.choice([-1.0, 1.0])) if side is None else side
+    out = []
+    for _ in range(n):
+        arms: dict[str, Sample] = {}
+        cut = con = None
+        for arm in task.arms:
+            original = arm.line(task.n_points)
+            start, end = np.asarray(arm.start), np.asarray(arm.end)
+            # work in arm 1's orientation (from +y to −y), then map back
+            flip = 1.0 if end[1] < start[1] else -1.0
+            centre = np.array([start[0], 0.0])
+            canon = (original - centre) * flip + centre
+            ranges = {} if cut is None else {"cut": (cut, cut), "connect": (con, con)}
+            cut, guided, con, _ = synthetic_correction(canon, rng, side, **ranges)
+            arms[arm.arm] = Sample.from_correction(original, cut, (guided - centre) * flip + centre, con)
+        out.append(Sample.of_arms(arms) if len(arms) > 1 else arms[task.arms[0].arm])
+    return out
+
+
+# --- tables ----------------------------------------------------------------------------------------------------
+
+_TABLE_IDS = {"al": 2, "hgal": 3}
+
+
+def _row_seed(seed: int, table: str, task: Task, k: int) -> np.random.SeedSequence:
+    return np.random.SeedSequence([seed, _TABLE_IDS[table], len(task.arms), k])
+
+
+def _run_row(job: dict[str, Any]) -> dict[str, Any]:
+    """One table row: ``sims`` simulations with K rollouts per update (runs in a worker process)."""
+    task = task_by_name(job["task"])
+    config = replace(job["config"], rollouts=job["k"], updates=job["updates"])
+    t0, c0 = time.perf_counter(), time.process_time()
+    res = al(task, config, np.random.default_rng(job["seed"]), job["sims"], job.get("mean"), job.get("cov"))
+    return {
+        "rollouts": job["k"],
+        "success": 100.0 * float(res.success.mean()),
+        "reward": float(res.reward.mean()),
+        "reward_best": float(res.reward.max()),
+        "seconds": time.perf_counter() - t0,
+        "cpu_seconds": time.process_time() - c0,  # this process (BLAS threads included)
+    }
+
+
+def _hgl_starts(job: dict[str, Any]) -> dict[str, Any]:
+    """HGL on synthetic users' samples and HGAL's initial Gaussians for some simulations (a worker's share)."""
+    task = task_by_name(job["task"])
+    c0 = time.process_time()
+    means, covs, success, rewards = [], [], [], []
+    for seed in job["seeds"]:
+        samples = synthetic_samples(task, job["trials"], np.random.default_rng(seed))
+        first = hgl(samples, task, job["hgl_epsilon"])
+        mean, cov = hgal_init(task, samples, first, job["config"].dmp, job["config"].floor)
+        means.append(mean)
+        covs.append(cov)
+        success.append(first.success)
+        rewards.append(first.reward)
+    cpu = [time.process_time() - c0]
+    return {"mean": np.stack(means), "cov": np.stack(covs), "success": success, "reward": rewards, "cpu": cpu}
+
+
+@contextlib.contextmanager
+def worker_pool(workers: int) -> Iterator[Executor | None]:
+    """A process pool of *workers* (None for one) whose workers run BLAS single-threaded; reuse it across tables."""
+    if workers <= 1:
+        yield None
+        return
+    names = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    saved = {k: os.environ.get(k) for k in names}
+    os.environ.update({k: "1" for k in names})  # read by each spawned worker when it imports numpy
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            yield pool
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _pool_map(fn: Any, jobs: list[dict[str, Any]], workers: int | Executor) -> list[dict[str, Any]]:
+    """``map(fn, jobs)`` in this process, or over a pool (an executor, or a worker count for a pool of its own);
+    the costliest jobs go first."""
+    if isinstance(workers, int):
+        if workers <= 1 or len(jobs) <= 1:
+            return [fn(j) for j in jobs]
+        with worker_pool(workers) as pool:
+            return _pool_map(fn, jobs, pool)
+    order = sorted(range(len(jobs)), key=lambda i: -jobs[i].get("cost", 0))
+    done = dict(zip(order, workers.map(fn, [jobs[i] for i in order]), strict=True))
+    return [done[i] for i in range(len(jobs))]
+
+
+def _table(task: Task, table: str, rollouts: Sequence[int], sims: int, updates: int, seed: int, config: ALConfig,
+           workers: int | Executor, starts: dict[str, Any] | None = None) -> list[dict[str, Any]]:  # fmt: skip
+    jobs = []
+    for k in rollouts:
+        job = {"task": task.name, "k": int(k), "sims": sims, "updates": updates, "config": config,
+               "seed": _row_seed(seed, table, task, int(k)), "cost": (k + 20) * len(task.arms)}  # fmt: skip
+        if starts is not None:
+            job.update(mean=starts["mean"], cov=starts["cov"])
+        jobs.append(job)
+    return _pool_map(_run_row, jobs, workers)
+
+
+def al_success_table(
+    task: Task | str,
+    rollouts: Sequence[int] = PAPER_ROLLOUTS,
+    sims: int = 100,
+    updates: int = 100,
+    seed: int = 0,
+    config: ALConfig = ALConfig(),  # noqa: B008 - frozen
+    workers: int | Executor = 1,
+) -> dict[str, Any]:
+    """Table 2: AL success (% of ``sims`` simulations) after ``updates`` REPS updates, per rollouts per update."""
+    task = task_by_name(task) if isinstance(task, str) else task
+    t0 = time.perf_counter()
+    rows = _table(task, "al", rollouts, sims, updates, seed, config, workers)
+    return {
+        "table": 2, "method": "AL", "task": task.name, "sims": sims, "updates": updates, "seed": seed,
+        "config": _config_doc(config), "rows": rows, "paper": _paper(task, rollouts),
+        "seconds": time.perf_counter() - t0,
+    }  # fmt: skip
+
+
+def hgal_success_table(
+    task: Task | str,
+    rollouts: Sequence[int] = PAPER_ROLLOUTS,
+    sims: int = 100,
+    updates: int = 100,
+    seed: int = 0,
+    trials: int = 5,
+    config: ALConfig = ALConfig(),  # noqa: B008 - frozen
+    hgl_epsilon: float = 0.5,
+    workers: int | Executor = 1,
+) -> dict[str, Any]:
+    """Table 3: HGAL success. Per simulation a synthetic user makes ``trials`` corrections, HGL merges them, and
+    AL continues from the HGL result with the samples' spread as exploration (:func:`wamrt.learning.al.hgal`)."""
+    task = task_by_name(task) if isinstance(task, str) else task
+    t0 = time.perf_counter()
+    seeds = np.random.SeedSequence([seed, 33, len(task.arms)]).spawn(sims)
+    parts = max(1, min(workers if isinstance(workers, int) else _size(workers), sims))
+    shares = [seeds[i::parts] for i in range(parts)]
+    jobs = [{"task": task.name, "seeds": s, "trials": trials, "config": config, "hgl_epsilon": hgl_epsilon}
+            for s in shares]  # fmt: skip
+    got = _pool_map(_hgl_starts, jobs, workers)
+    order = np.argsort(np.concatenate([np.arange(sims)[i::parts] for i in range(parts)]))
+    starts = {key: np.concatenate([g[key] for g in got])[order] for key in ("mean", "cov", "success", "reward")}
+    hgl_cpu = float(sum(sum(g["cpu"]) for g in got))
+    t_hgl = time.perf_counter() - t0
+    rows = _table(task, "hgal", rollouts, sims, updates, seed, config, workers, starts)
+    return {
+        "table": 3, "method": "HGAL", "task": task.name, "sims": sims, "updates": updates, "seed": seed,
+        "trials": trials, "config": _config_doc(config), "rows": rows,
+        "hgl_success": 100.0 * float(np.mean(starts["success"])), "hgl_reward": float(np.mean(starts["reward"])),
+        "hgl_seconds": t_hgl, "hgl_cpu_seconds": hgl_cpu, "seconds": time.perf_counter() - t0,
+    }  # fmt: skip
+
+
+def _size(pool: Executor) -> int:
+    return int(getattr(pool, "_max_workers", 1))
+
+
+def _paper(task: Task, rollouts: Sequence[int]) -> dict[int, int] | None:
+    ref = dict(zip(PAPER_ROLLOUTS, PAPER_TABLE2.get(task.name, ()), strict=False))
+    return {k: ref[k] for k in rollouts if k in ref} or None
+
+
+def _config_doc(config: ALConfig) -> dict[str, Any]:
+    doc = asdict(config)
+    doc.pop("rollouts")
+    doc.pop("updates")
+    return doc

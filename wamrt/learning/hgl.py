@@ -1,0 +1,96 @@
+"""Human-guided learning (Algorithm 2): merge user-corrected samples into one trajectory with REPS weights.
+
+1. Common indices over the samples: I_cut_min = min_k I_cut,k and I_con_max = max_k I_con,k, so every
+   sample's segment [I_cut_min, I_con_max] of the original contains its whole correction.
+2. Segment extraction: the points of each sample between original[I_cut_min] and original[I_con_max].
+3. Time alignment of the segments to a reference (Appendix A, :mod:`wamrt.learning.alignment`) and
+   resampling to a common length.
+4. REPS weights p_k of the samples' rewards (eq. 5 on the whole sample trajectories).
+5. Weighted sum of the aligned segments, ξ̄ = Σ_k p_k ξ_k (eq. 3).
+6. Merge (eq. 4): original[:I_cut_min] ++ ξ̄ ++ original[I_con_max + 1:].
+
+For the dual-arm task every step runs per arm (in each arm's frame) with the weights of the joint reward.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from wamrt.task import Task
+
+from .alignment import align
+from .reps import weights as reps_weights
+from .reward import evaluate
+from .sample import Sample
+
+
+@dataclass(frozen=True, eq=False)
+class HGLResult:
+    """The learned trajectory per arm, and what produced it."""
+
+    trajectories: dict[str, np.ndarray]  # arm → (N, d)
+    weights: np.ndarray  # REPS weights of the samples (K,)
+    eta: float
+    sample_rewards: np.ndarray  # (K,)
+    reward: float  # eq. 5 of the learned trajectory
+    success: bool
+    cut_min: dict[str, int]
+    con_max: dict[str, int]
+    aligned: dict[str, np.ndarray]  # arm → (K, n, d) aligned segments
+    reference: int  # index of the sample the segments were aligned to
+
+    @property
+    def trajectory(self) -> np.ndarray:
+        """The first (for the single task: the only) arm's learned trajectory."""
+        return next(iter(self.trajectories.values()))
+
+
+def common_indices(samples: Sequence[Sample]) -> tuple[int, int]:
+    """(I_cut_min, I_con_max) of single-arm samples (Algorithm 2)."""
+    return min(s.cut for s in samples), max(s.connect for s in samples)
+
+
+def merge(original: np.ndarray, segment: np.ndarray, cut_min: int, con_max: int) -> np.ndarray:
+    """Eq. 4: the original up to I_cut_min, the learned segment, the original after I_con_max."""
+    original = np.asarray(original, dtype=float)
+    return np.concatenate([original[:cut_min], np.asarray(segment, dtype=float), original[con_max + 1 :]])
+
+
+def hgl(
+    samples: Sequence[Sample],
+    task: Task,
+    epsilon: float = 0.5,
+    reference: int | None = None,
+    n_segment: int | None = None,
+    **align_options: object,
+) -> HGLResult:
+    """Algorithm 2 on ``samples`` (all corrections of the same original trajectory).
+
+    ``reference``: index of the sample the segments are aligned to (default: the best reward). ``n_segment``:
+    points of the merged segment (default: the REPS-weighted mean of the segments' lengths).
+    """
+    if not samples:
+        raise ValueError("HGL needs at least one sample")
+    arms = [a.arm for a in task.arms]
+    per_arm = {arm: [s.arm(arm) for s in samples] for arm in arms}
+    rewards = np.array([float(evaluate(task, {arm: s.arm(arm).points for arm in arms}).reward) for s in samples])
+    w = reps_weights(rewards, epsilon)  # eq. 3: p_k ∝ exp(R_k / η)
+    ref = int(np.argmax(rewards)) if reference is None else reference
+    learned, aligned, cuts, cons = {}, {}, {}, {}
+    for arm in arms:
+        arm_samples = per_arm[arm]
+        cut_min, con_max = common_indices(arm_samples)
+        segments = [s.segment(cut_min, con_max) for s in arm_samples]
+        n = n_segment or max(2, round(float(np.dot(w.p, [len(seg) for seg in segments]))))
+        al = align(segments, ref, n, **align_options)  # Appendix A
+        mean_segment = np.einsum("k,knd->nd", w.p, al.aligned)  # eq. 3: weighted sum
+        original = arm_samples[ref].original
+        learned[arm] = merge(original, mean_segment, cut_min, con_max)  # eq. 4
+        aligned[arm], cuts[arm], cons[arm] = al.aligned, cut_min, con_max
+    terms = evaluate(task, learned)
+    return HGLResult(
+        learned, w.p, float(w.eta), rewards, float(terms.reward), bool(terms.success), cuts, cons, aligned, ref
+    )

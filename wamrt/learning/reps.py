@@ -1,0 +1,167 @@
+"""Episodic Relative Entropy Policy Search: the temperature η, the sample weights of eq. 3, weighted ML updates.
+
+REPS maximises the expected return subject to KL(π ‖ q) ≤ ε. In sample form each rollout k gets the weight
+d_k = exp(R_k / η) (eq. 3), p_k = d_k / Σ_j d_j, with η the minimiser of the convex dual
+
+    g(η) = η·ε + η·log( (1/K) Σ_k exp(r_k / η) ) + R_max,     r_k = R_k − R_max ≤ 0   (max-subtracted form)
+
+whose derivative is g'(η) = ε − KL(p ‖ uniform), KL(p ‖ uniform) = Σ_k p_k log(K p_k). So at the optimum the
+sample KL equals ε; when ε ≥ log(K / ties at the max) there is no interior optimum and all the weight goes to
+the best rollout(s). Rewards are first normalised to r ∈ [−1, 0] (r = (R − R_max)/(R_max − R_min)), which leaves
+the weights unchanged (they are invariant under R → aR + b, a > 0) and gives η a fixed scale; η is reported
+in reward units. See reference/learning.md §1–2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+from scipy.special import logsumexp
+
+ETA_MIN = 1e-12  # normalised units; exp(−1/η) underflows to 0 long before this
+ETA_MAX = 1e6
+
+
+@dataclass(frozen=True)
+class RepsWeights:
+    """The sample weights ``p`` (..., K) (sum 1), the temperature ``eta`` (reward units; inf if all rewards tie)."""
+
+    p: np.ndarray
+    eta: np.ndarray | float
+    kl: np.ndarray | float  # sample KL(p ‖ uniform)
+
+
+def normalise(rewards: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """r = (R − R_max)/(R_max − R_min) ∈ [−1, 0] along the last axis, and the span (0 where all rewards tie)."""
+    r = np.asarray(rewards, dtype=float)
+    hi, lo = r.max(axis=-1, keepdims=True), r.min(axis=-1, keepdims=True)
+    span = hi - lo
+    return (r - hi) / np.where(span > 0, span, 1.0), span[..., 0]
+
+
+def dual(eta: float, r: np.ndarray, epsilon: float) -> float:
+    """g(η) − R_max for max-subtracted returns r ≤ 0 (1-D)."""
+    return eta * epsilon + eta * (logsumexp(r / eta) - np.log(r.size))
+
+
+def dual_grad(eta: float, r: np.ndarray, epsilon: float) -> float:
+    """g'(η) = ε + log mean e_k − Σ e_k r_k / (η Σ e_k), e_k = exp(r_k / η); equals ε − KL(p ‖ uniform)."""
+    e = np.exp(r / eta)
+    s = e.sum()
+    return epsilon + np.log(s / r.size) - (e * r).sum() / (eta * s)
+
+
+def sample_kl(p: np.ndarray) -> np.ndarray:
+    """Σ p_k log(K p_k) along the last axis (0 for uniform weights)."""
+    p = np.asarray(p, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(p > 0, p * np.log(p * p.shape[-1]), 0.0)
+    return terms.sum(axis=-1)
+
+
+def effective_sample_size(p: np.ndarray) -> np.ndarray:
+    """ESS = 1 / Σ p_k²."""
+    return 1.0 / (np.asarray(p) ** 2).sum(axis=-1)
+
+
+def _softmax(r: np.ndarray, eta: np.ndarray) -> np.ndarray:
+    e = np.exp(r / eta[..., None])  # eq. 3: d_k = exp(R_k / η), max-subtracted so the best gives 1
+    return e / e.sum(axis=-1, keepdims=True)
+
+
+def weights(rewards: np.ndarray, epsilon: float = 0.5) -> RepsWeights:
+    """REPS weights of one set of returns (K,), η by a bracketed root of g'(η) (brentq)."""
+    r, span = normalise(np.asarray(rewards, dtype=float).reshape(-1))
+    k = r.size
+    if span <= 0:
+        return RepsWeights(np.full(k, 1.0 / k), np.inf, 0.0)
+    if dual_grad(ETA_MIN, r, epsilon) >= 0:  # ε ≥ log(K / ties): optimum at the lower bound
+        eta = ETA_MIN
+    else:
+        eta = brentq(dual_grad, ETA_MIN, ETA_MAX, args=(r, epsilon), xtol=1e-14, rtol=1e-12, maxiter=500)
+    p = _softmax(r, np.asarray(eta))
+    return RepsWeights(p, float(eta * span), float(sample_kl(p)))
+
+
+def weights_batch(rewards: np.ndarray, epsilon: float = 0.5, tol: float = 1e-10, max_iter: int = 100) -> RepsWeights:
+    """REPS weights for many independent sets at once: ``(..., K)`` returns → ``(..., K)`` weights.
+
+    Solves KL(η) = ε (i.e. g'(η) = 0) for every set together by safeguarded Newton on u = log η: KL decreases
+    monotonically in u with dKL/du = −Var_p(r)/η²; a bracket [lo, hi] is kept and a step that leaves it is
+    replaced by bisection.
+    """
+    r, span = normalise(rewards)
+    batch, k = r.shape[:-1], r.shape[-1]
+    r2 = r.reshape(-1, k)
+    n = r2.shape[0]
+    ties = (r2 == 0).sum(axis=-1)
+    live = (span.reshape(-1) > 0) & (np.log(k / np.maximum(ties, 1)) > epsilon)
+    u = np.full(n, np.log(ETA_MIN))
+    lo, hi = np.full(n, np.log(ETA_MIN)), np.full(n, np.log(ETA_MAX))
+    guess = np.maximum(r2.std(axis=-1) / np.sqrt(2.0 * epsilon), 1e-6)  # small-KL expansion KL ≈ Var/(2η²)
+    u[live] = np.log(guess[live])
+    idx = np.flatnonzero(live)
+    for _ in range(max_iter):
+        if idx.size == 0:
+            break
+        eta = np.exp(u[idx])
+        rr = r2[idx]
+        z = rr / eta[:, None]
+        e = np.exp(z)
+        s = e.sum(axis=-1)
+        p = e / s[:, None]
+        mean = (p * rr).sum(axis=-1)
+        kl = (p * z).sum(axis=-1) - np.log(s / k)  # Σ p log(K p) with log p = z − log s
+        var = np.maximum((p * rr * rr).sum(axis=-1) - mean * mean, 0.0)
+        f = kl - epsilon
+        done = np.abs(f) < tol
+        above = f > 0  # KL too large: η must grow
+        lo[idx] = np.where(above, u[idx], lo[idx])
+        hi[idx] = np.where(above, hi[idx], u[idx])
+        slope = var / (eta * eta)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            step = np.where(slope > 0, u[idx] + f / slope, np.nan)
+        bad = ~((step > lo[idx]) & (step < hi[idx]))
+        u_new = np.where(bad, 0.5 * (lo[idx] + hi[idx]), step)
+        u[idx] = np.where(done, u[idx], u_new)
+        idx = idx[~done & (hi[idx] - lo[idx] > 1e-15)]
+    eta_n = np.where(span.reshape(-1) > 0, np.exp(u), np.inf)
+    with np.errstate(invalid="ignore"):
+        p = np.where((span.reshape(-1) > 0)[:, None], _softmax(r2, np.where(np.isfinite(eta_n), eta_n, 1.0)), 1.0 / k)
+    eta_out = np.full(n, np.inf)
+    finite = np.isfinite(eta_n)
+    eta_out[finite] = eta_n[finite] * span.reshape(-1)[finite]
+    return RepsWeights(p.reshape(*batch, k), eta_out.reshape(batch), sample_kl(p).reshape(batch))
+
+
+def weighted_ml(samples: np.ndarray, p: np.ndarray, unbiased: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted maximum-likelihood Gaussian of ``samples`` (..., K, D) with weights ``p`` (..., K), Σp = 1.
+
+    μ' = Σ p_k θ_k;  Σ' = Σ p_k (θ_k − μ')(θ_k − μ')ᵀ / Z, with Z = 1 − Σ p_k² (unbiased) or Z = 1 (plain ML).
+    When one sample carries all the weight Z → 0 and the unbiased covariance is taken as 0.
+    """
+    return weighted_ml_columns(np.swapaxes(np.asarray(samples), -1, -2), p, unbiased)
+
+
+def weighted_ml_columns(samples: np.ndarray, p: np.ndarray, unbiased: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`weighted_ml` for samples as columns, (..., D, K): the batched learners' layout."""
+    theta = np.asarray(samples)
+    if theta.dtype != np.float32:
+        theta = theta.astype(float)
+    p = np.asarray(p, dtype=float)
+    mean = np.einsum("...dk,...k->...d", theta, p)
+    delta = theta - mean[..., None].astype(theta.dtype)  # float32 samples stay float32 (accuracy ~1e-7)
+    delta *= np.sqrt(p).astype(delta.dtype)[..., None, :]
+    cov = (delta @ np.swapaxes(delta, -1, -2)).astype(float)  # A Aᵀ: numpy's symmetric rank-k product
+    if unbiased:
+        z = 1.0 - (p * p).sum(axis=-1)
+        cov = cov / np.where(z > 1e-12, z, np.inf)[..., None, None]
+    return mean, 0.5 * (cov + np.swapaxes(cov, -1, -2))
+
+
+def regularise(cov: np.ndarray, floor: float = 0.0, jitter: float = 1e-10) -> np.ndarray:
+    """Σ + (floor² + jitter)·I: a floor on the exploration standard deviation (weight units) and PD jitter."""
+    d = cov.shape[-1]
+    return cov + (floor * floor + jitter) * np.eye(d)
