@@ -339,8 +339,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default="wamrt-demo", help="directory for the demo's plots")
     demo.set_defaults(func=cmd_demo)
 
-    from wamrt.commands import oni, samples, skeleton
+    from wamrt.commands import experiment, oni, samples, skeleton
 
+    experiment.add_parsers(sub)
     oni.add_parsers(sub)
     samples.add_parsers(sub)
     skeleton.add_parsers(sub)

@@ -104,6 +104,29 @@ def synthetic_samples(task: Task, n: int, rng: np.random.Generator, side: float 
 _TABLE_IDS = {"al": 2, "hgal": 3}
 
 
+def user_samples(
+    task: Task, n: int, rng: np.random.Generator, familiarity: float | Sequence[float] = 1.0
+) -> list[Sample]:
+    """*n* corrections by the synthetic user of :mod:`wamrt.drivers.skeleton.user_model` (the same person the
+    skeleton source renders), trial k at ``familiarity[k]`` (0: first time, 1: practised), per arm."""
+    from wamrt.drivers.skeleton.user_model import corrected_sample, skill_at
+
+    levels = [float(familiarity)] * n if np.isscalar(familiarity) else [float(f) for f in familiarity]  # type: ignore[arg-type]
+    out = []
+    for f in levels[:n]:
+        per_arm = {}
+        for arm, cs in corrected_sample(task, skill_at(f), rng).items():
+            guided = np.vstack([cs.original[cs.cut], cs.modified])
+            per_arm[arm] = Sample.from_correction(cs.original, cs.cut, guided, cs.connect)
+        out.append(per_arm[task.arms[0].arm] if len(per_arm) == 1 else Sample.of_arms(per_arm))
+    return out
+
+
+def familiarity_curve(trials: int, rate: float = 0.25) -> list[float]:
+    """How familiar a first-time user is at each trial: 1 − exp(−rate·k) (Table 1's growing familiarity)."""
+    return [float(1.0 - np.exp(-rate * k)) for k in range(trials)]
+
+
 def _row_seed(seed: int, table: str, task: Task, k: int) -> np.random.SeedSequence:
     return np.random.SeedSequence([seed, _TABLE_IDS[table], len(task.arms), k])
 
@@ -130,7 +153,7 @@ def _hgl_starts(job: dict[str, Any]) -> dict[str, Any]:
     c0 = time.process_time()
     means, covs, success, rewards = [], [], [], []
     for seed in job["seeds"]:
-        samples = synthetic_samples(task, job["trials"], np.random.default_rng(seed))
+        samples = user_samples(task, job["trials"], np.random.default_rng(seed))
         first = hgl(samples, task, job["hgl_epsilon"])
         mean, cov = hgal_init(task, samples, first, job["config"].dmp, job["config"].floor)
         means.append(mean)
