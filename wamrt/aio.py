@@ -19,3 +19,18 @@ async def wait_first(*aws: Awaitable[Any]) -> None:
         for t in tasks:
             t.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
+
+
+def set_fifo(priority: int | None, what: str) -> bool:
+    """Put the calling thread under SCHED_FIFO at *priority* (None: leave it); False where not permitted."""
+    import logging
+    import os
+
+    if not priority:
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError, AttributeError) as err:
+        logging.getLogger("wamrt").info("%s stays at normal priority (SCHED_FIFO refused: %s)", what, err)
+        return False
+    return True

@@ -185,6 +185,8 @@ def emulate_config(cfg: Config, args: argparse.Namespace) -> Config:
             options |= {"scene": "dual", "scene_arm": i + 1}
         if args.viewer and i == 0:
             options["viewer"] = True
+        if getattr(args, "fifo", None):
+            options["fifo_priority"] = args.fifo
         nodes.append(NodeConfig(name=f"emulator-{arm.name}", kind="emulator", backend=args.plant, options=options))
     listen = args.listen or ["tcp/127.0.0.1:7448"]
     connect = [e for e in (args.connect or tool_endpoints(cfg.zenoh)) if e not in listen]  # not itself
@@ -314,6 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     emulate.add_argument("--estop", action="store_true", help="start with the E-stop pressed")
     emulate.add_argument("--plant", choices=["mujoco", "kinematic"], default="mujoco", help="physics plant")
     emulate.add_argument("--viewer", action="store_true", help="open MuJoCo's viewer (needs a display)")
+    emulate.add_argument("--fifo", type=int, metavar="PRIO", help="SCHED_FIFO priority of the physics and CAN threads")
     emulate.set_defaults(func=cmd_emulate)
 
     pendant = sub.add_parser("pendant", help="press a pendant button on an emulated arm")

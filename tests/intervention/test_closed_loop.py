@@ -78,14 +78,17 @@ async def daemon(cfg: Config) -> AsyncIterator[Bus]:
 
 async def one_run(start_daemon, tmp_path: Path, user: bool) -> InterventionState:  # type: ignore[no-untyped-def]
     can_port = free_port()
-    emu = start_daemon(command=("emulate", "--port", str(can_port)), rig=RIG)
+    emu = start_daemon(command=("emulate", "--port", str(can_port), "--fifo", "70"), rig=RIG)
     drv = start_daemon(nodes=driver_nodes(can_port), rig=RIG, connect=(emu.endpoint,))
     try:
         return await _one_run([emu.endpoint, drv.endpoint], tmp_path, user)
     except AssertionError as err:
         emu.proc.send_signal(signal.SIGTERM)
+        drv.proc.send_signal(signal.SIGTERM)
         lines = [x for x in emu.stderr().splitlines() if "wamrt.emulator" in x or "ERROR" in x]
-        raise AssertionError(f"{err}\nemulator log:\n" + "\n".join(lines[-10:])) from None
+        stalls = [x[:400] for x in drv.stderr().splitlines() if "stalled" in x or "ERROR" in x]
+        raise AssertionError(f"{err}\nemulator log:\n" + "\n".join(lines[-10:]) + "\ndriver:\n" +
+                             "\n".join(stalls[-5:])) from None
 
 
 async def _one_run(endpoints: list[str], tmp_path: Path, user: bool):  # type: ignore[no-untyped-def]

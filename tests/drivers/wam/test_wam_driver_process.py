@@ -87,7 +87,7 @@ async def driver_against(emu_endpoint: str, can_port: int) -> AsyncIterator[Driv
 
 def emulator(start_daemon):  # type: ignore[no-untyped-def]
     can_port = free_port()
-    return start_daemon(command=("emulate", "--port", str(can_port)), rig=RIG), can_port
+    return start_daemon(command=("emulate", "--port", str(can_port), "--fifo", "70"), rig=RIG), can_port
 
 
 @contextlib.contextmanager

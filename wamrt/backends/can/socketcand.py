@@ -322,6 +322,7 @@ class ThreadedSocketcandServer:
         buses: Mapping[str, CanHub] | Iterable[str] = ("can0",),
         **options: Any,
     ) -> None:
+        self.fifo_priority = options.pop("fifo_priority", None)
         self.server = SocketcandServer(host, port, buses, **options)
         self._thread: threading.Thread | None = None
         self._ready = threading.Event()
@@ -360,6 +361,9 @@ class ThreadedSocketcandServer:
             raise self._error
 
     def _run(self) -> None:
+        from wamrt.aio import set_fifo
+
+        set_fifo(self.fifo_priority, "the socketcand server thread")
         try:
             asyncio.run(self._serve())
         except BaseException as exc:

@@ -61,6 +61,7 @@ class EmulatedArm:
         self._lock = threading.RLock()
         self._tau = np.zeros(self.dof)
         self._t = clock()
+        self._last_tick = self._t
         self._transforms = Transforms.for_arm(model, 4096)
         self.pucks = {i: EmulatedPuck(self, i, vers) for i in range(1, self.dof + 1)}
         self.safety = EmulatedSafetyModule(self, safety_vers, heartbeat_timeout)
@@ -103,9 +104,15 @@ class EmulatedArm:
         return now
 
     def tick(self) -> None:
-        """Advance the plant to now and run the safety module's time-driven checks."""
+        """Advance the plant to now and run the safety module's time-driven checks. A tick that comes much
+        later than the last one means this process was starved: the host is not to blame for the replies
+        the emulator did not send meanwhile, so the heartbeat restarts (time stood still for the arm too:
+        the plant steps at most 50 ms)."""
         with self._lock:
             now = self._advance()
+            if now - self._last_tick > self.safety.heartbeat_timeout / 2:
+                self.safety.emulator_starved(now)
+            self._last_tick = now
             self.safety.tick(now)
 
     # -- what the nodes use -------------------------------------------------------------------------

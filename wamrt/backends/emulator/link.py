@@ -14,6 +14,7 @@ import time
 
 import can
 
+from wamrt.aio import set_fifo
 from wamrt.backends.can.hub import CanHub
 from wamrt.backends.emulator.arm import EmulatedArm
 
@@ -32,9 +33,10 @@ def _wanted(msg: can.Message) -> bool:
 class _Link:
     """The clock thread shared by every binding; subclasses deliver frames."""
 
-    def __init__(self, arm: EmulatedArm, tick_period: float = 1e-3) -> None:
+    def __init__(self, arm: EmulatedArm, tick_period: float = 1e-3, fifo_priority: int | None = None) -> None:
         self.arm = arm
         self.tick_period = tick_period
+        self.fifo_priority = fifo_priority
         self.errors = 0
         self._stop = threading.Event()
         self._threads = [threading.Thread(target=self._clock, name="emulator-clock", daemon=True)]
@@ -44,6 +46,7 @@ class _Link:
             t.start()
 
     def _clock(self) -> None:
+        set_fifo(self.fifo_priority, "the emulator's clock thread")
         deadline = time.monotonic()
         while not self._stop.is_set():
             try:
@@ -111,8 +114,10 @@ class BusLink(_Link):
 class HubLink(_Link):
     """Runs *arm* as a participant of *hub*: frames arrive by direct call in the sender's thread."""
 
-    def __init__(self, arm: EmulatedArm, hub: CanHub, tick_period: float = 1e-3) -> None:
-        super().__init__(arm, tick_period)
+    def __init__(
+        self, arm: EmulatedArm, hub: CanHub, tick_period: float = 1e-3, fifo_priority: int | None = None
+    ) -> None:
+        super().__init__(arm, tick_period, fifo_priority)
         self.hub = hub
         self._attachment = hub.attach(self._deliver)
         arm.send = self._send

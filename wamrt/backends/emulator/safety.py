@@ -203,6 +203,11 @@ class EmulatedSafetyModule(EmulatedNode):
         elif self._speed <= vl2:
             self._velocity_fault_at = None
 
+    def emulator_starved(self, now: float) -> None:
+        """The emulator itself did not run for a while: restart the heartbeat (see EmulatedArm.tick)."""
+        if self._last_position_at is not None:
+            self._last_position_at = max(self._last_position_at, now - self.heartbeat_timeout / 2)
+
     def tick(self, now: float) -> None:
         """Time-driven checks: heartbeat, fault escalation, bus voltage."""
         last = self._last_position_at

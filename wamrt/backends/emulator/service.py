@@ -59,6 +59,9 @@ class EmulatorOptions(msgspec.Struct, forbid_unknown_fields=True):
     bottles: bool = True
     timestep_s: Annotated[float, Meta(gt=0, le=0.01)] = 1e-3
     viewer: bool = False  # MuJoCo's passive viewer, where a display exists
+    # SCHED_FIFO for the clock (physics) and socketcand threads, where permitted: a starved emulator would
+    # answer late and time out its own host (runtime.md §7: FIFO on every latency-critical thread or none)
+    fifo_priority: Annotated[int, Meta(ge=1, le=99)] | None = None
 
 
 def open_viewer(scene: MujocoScene | None):  # type: ignore[no-untyped-def]
@@ -134,7 +137,7 @@ class EmulatorNode(Node):
         self.server: ThreadedSocketcandServer | None = None
         self.can_bus = None
         if o.interface == "socketcand":
-            self.server = ThreadedSocketcandServer(o.host, o.port, {o.channel: self.hub})
+            self.server = ThreadedSocketcandServer(o.host, o.port, {o.channel: self.hub}, fifo_priority=o.fifo_priority)
         else:
             self.can_bus = open_bus(CanConfig(interface=o.interface, channel=o.channel, options=o.can_options))
         self.recorder = HubRecorder(self.hub, o.log) if o.log else None
@@ -146,7 +149,7 @@ class EmulatorNode(Node):
         o: EmulatorOptions = self.ctx.options  # type: ignore[assignment]
         if self.server is not None:
             await asyncio.to_thread(self.server.start)
-            self.link: HubLink | BusLink = HubLink(self.arm, self.hub)
+            self.link: HubLink | BusLink = HubLink(self.arm, self.hub, fifo_priority=o.fifo_priority)
             where = f"socketcand {o.host}:{self.server.port}"
         else:
             self.link = BusLink(self.arm, self.can_bus)  # type: ignore[arg-type]

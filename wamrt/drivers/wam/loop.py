@@ -10,16 +10,19 @@ Shift-activate). Paced by absolute monotonic deadlines (sleep, then a short spin
 from __future__ import annotations
 
 import logging
-import os
+import sys
 import threading
 import time
+import traceback
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
+from wamrt.aio import set_fifo
 from wamrt.drivers.puck import frames
 from wamrt.drivers.puck.ids import SAFETY_ID, Group, reply_id
 from wamrt.drivers.puck.properties import SafetyMode
@@ -29,6 +32,7 @@ from wamrt.drivers.wam.startup import ArmInfo
 
 log = logging.getLogger("wamrt.wam")
 
+STALL_REPORT_S = 0.02  # a period this long is logged with the other threads' stacks
 Event = Callable[[str, str], None]  # (kind, text): "fault", "estop", "idle", "active", "recovered"
 
 
@@ -131,6 +135,7 @@ class ControlLoop:
         self._qd = np.zeros(self._n)
         self._bad = 0
         self._last_start: float | None = None
+        self._stall_reported = -1e9
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"wam-loop-{pb.name}", daemon=True)
 
@@ -153,11 +158,7 @@ class ControlLoop:
 
     # -- the cycle ----------------------------------------------------------------------------------
     def _run(self) -> None:
-        if self.fifo_priority:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.fifo_priority))
-            except (PermissionError, OSError) as err:
-                log.info("control loop stays at normal priority (SCHED_FIFO refused: %s)", err)
+        set_fifo(self.fifo_priority, "the control loop")
         deadline = time.monotonic()
         cpu0, wall0 = time.thread_time(), time.monotonic()
         try:
@@ -165,6 +166,8 @@ class ControlLoop:
                 start = time.monotonic()
                 if self._last_start is not None:
                     self.stats.periods.append(start - self._last_start)
+                    if start - self._last_start > STALL_REPORT_S:
+                        self._report_stall(start - self._last_start)
                 self._last_start = start
                 self.cycle(start, start + self.reply_window)
                 deadline += self.period
@@ -183,6 +186,23 @@ class ControlLoop:
         finally:
             self.stats.cpu_s = time.thread_time() - cpu0
             self.stats.wall_s = time.monotonic() - wall0
+
+    def _report_stall(self, period: float) -> None:
+        """Log a late cycle with where this process's other threads are: the GIL holder that kept the loop
+        waiting (or the whole process descheduled) shows up here. At most one report per second."""
+        now = time.monotonic()
+        if now - self._stall_reported < 1.0:
+            return
+        self._stall_reported = now
+        me = threading.get_ident()
+        names = {t.ident: t.name for t in threading.enumerate()}
+        where = []
+        for ident, frame in sys._current_frames().items():
+            if ident != me:
+                stack = reversed(traceback.extract_stack(frame, limit=3))
+                calls = " < ".join(f"{f.name} ({Path(f.filename).name}:{f.lineno})" for f in stack)
+                where.append(f"{names.get(ident, ident)}: {calls}")
+        log.warning("control loop stalled: a %.1f ms period; other threads: %s", period * 1e3, "; ".join(where))
 
     def cycle(self, now: float, reply_deadline: float) -> bool:
         """One control cycle at time *now* (the loop's clock), waiting for replies until *reply_deadline*

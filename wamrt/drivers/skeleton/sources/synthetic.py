@@ -36,20 +36,21 @@ class SyntheticSource(SkeletonSource):
         self.user = SyntheticUser(options.task, skill_value(options.skill), options.seed)
         self.rate_hz = options.rate_hz
         self._phase: str | None = None
-        self._started = False
+        self._trials = 0
+        self._watching = False
 
     def step(self, t: float) -> Step:
         frame = self.user.step(t)
         return frame, self.user.pop_events()
 
     def observe_tool(self, arm: str, xyz, t: float) -> None:  # type: ignore[no-untyped-def]
-        if self._started:  # before a run starts the user waits
+        if self._watching:  # the user watches the robot play the trajectory, not its way to the start
             self.user.observe_tool(arm, np.asarray(xyz, dtype=float)[:2], t)
 
     def on_intervention(self, state: InterventionState) -> None:
-        new_run = state.phase == "execute" and self._phase in (None, "idle", "done")
-        if new_run:
-            if self._started:
+        if state.phase in ("approach", "execute") and self._phase in (None, "idle", "done"):  # a new run
+            if self._trials:
                 self.user.new_trial()
-            self._started = True
+            self._trials += 1
+        self._watching = self._trials > 0 and state.phase not in ("idle", "approach", "done")
         self._phase = state.phase
