@@ -25,35 +25,35 @@ from wamrt.task import SINGLE
 RIG = "loop"
 
 
-def driver_nodes(can_port: int) -> str:
-    """The WAM driver in a daemon of its own: nothing GIL-hungry next to its 500 Hz loop (DESIGN.md §1)."""
-    return f"""
-[runtime]
-switch_interval_s = 0.0005
-
+def driver_nodes(ports: dict[str, int]) -> str:
+    """The WAM drivers in a daemon of their own: nothing GIL-hungry next to their 500 Hz loops (DESIGN.md §1)."""
+    text = "[runtime]\nswitch_interval_s = 0.0005\n"
+    for arm, port in ports.items():
+        text += f"""
 [[nodes]]
-name = "wam-arm1"
+name = "wam-{arm}"
 kind = "wam"
 [nodes.options]
-arm = "arm1"
+arm = "{arm}"
 wake_settle_s = 0.3
 fifo_priority = 80
 [nodes.options.can]
 interface = "socketcand"
 channel = "can0"
-options = {{ port = {can_port} }}
+options = {{ port = {port} }}
 """
+    return text
 
 
-def daemon_config(endpoints: list[str], state_dir: Path, user: bool) -> Config:
+def daemon_config(endpoints: list[str], state_dir: Path, user: bool, task: str = "single") -> Config:
     nodes = [
         NodeConfig(name="trajectories", kind="trajectories"),
         NodeConfig(name="intervention", kind="intervention", options={
-            "autostart": True, "source": "synthetic" if user else "user"}),
+            "autostart": True, "source": "synthetic" if user else "user", "task": task}),
     ]  # fmt: skip
     if user:
-        nodes.append(NodeConfig(name="user", kind="skeleton", backend="synthetic",
-                                options={"source": {"skill": "practised", "seed": 3}}))  # fmt: skip
+        nodes.append(NodeConfig(name="user", kind="skeleton", backend="synthetic", options={
+            "source": {"skill": "practised", "seed": 3, "task": task}, "arms_task": task}))  # fmt: skip
     return Config(
         rig=RIG,
         zenoh=ZenohConfig(listen=[f"tcp/127.0.0.1:{free_port()}"], connect=endpoints),
@@ -76,12 +76,17 @@ async def daemon(cfg: Config) -> AsyncIterator[Bus]:
         await task
 
 
-async def one_run(start_daemon, tmp_path: Path, user: bool) -> InterventionState:  # type: ignore[no-untyped-def]
+async def one_run(start_daemon, tmp_path: Path, user: bool, task: str = "single", plant: str = "mujoco"):  # type: ignore[no-untyped-def]
     can_port = free_port()
-    emu = start_daemon(command=("emulate", "--port", str(can_port), "--fifo", "70"), rig=RIG)
-    drv = start_daemon(nodes=driver_nodes(can_port), rig=RIG, connect=(emu.endpoint,))
+    arms = ["arm1"] if task == "single" else ["arm1", "arm2"]
+    extra = ["--plant", plant] + ([] if task == "single" else ["--arm", "arm1", "--arm", "arm2"])
+    emu = start_daemon(command=("emulate", "--port", str(can_port), "--fifo", "70", *extra), rig=RIG)
+    # one daemon per driver: two 500 Hz loops in one process share one GIL
+    drivers = [start_daemon(nodes=driver_nodes({a: can_port + i}), rig=RIG, connect=(emu.endpoint,))
+               for i, a in enumerate(arms)]  # fmt: skip
+    drv = drivers[0]
     try:
-        return await _one_run([emu.endpoint, drv.endpoint], tmp_path, user)
+        return await _one_run([emu.endpoint, *(d.endpoint for d in drivers)], tmp_path, user, arms, task)
     except AssertionError as err:
         emu.proc.send_signal(signal.SIGTERM)
         drv.proc.send_signal(signal.SIGTERM)
@@ -91,13 +96,15 @@ async def one_run(start_daemon, tmp_path: Path, user: bool) -> InterventionState
                              "\n".join(stalls[-5:])) from None
 
 
-async def _one_run(endpoints: list[str], tmp_path: Path, user: bool):  # type: ignore[no-untyped-def]
-    async with daemon(daemon_config(endpoints, tmp_path, user)) as bus:
-        states = bus.subscribe(keys.arm(RIG, "arm1", "state"), ArmState, maxsize=4)
-        async with asyncio.timeout(30):
-            while (await states.recv()).msg.phase != "waiting":
-                pass
-        assert await bus.get(keys.arm(RIG, "arm1", "pendant"), SafetyStatus, payload=PendantCommand(action="activate"))
+async def _one_run(endpoints: list[str], tmp_path: Path, user: bool, arms: list[str], task: str):  # type: ignore[no-untyped-def]
+    async with daemon(daemon_config(endpoints, tmp_path, user, task)) as bus:
+        for arm in reversed(arms):
+            states = bus.subscribe(keys.arm(RIG, arm, "state"), ArmState, maxsize=4)
+            async with asyncio.timeout(30):
+                while (await states.recv()).msg.phase != "waiting":
+                    pass
+            pendant = PendantCommand(action="activate")
+            assert await bus.get(keys.arm(RIG, arm, "pendant"), SafetyStatus, payload=pendant)
         fsm = bus.subscribe(keys.intervention(RIG), InterventionState, maxsize=16)
         phases: list[str] = []
         last: list[InterventionState] = []
@@ -143,3 +150,4 @@ async def test_a_synthetic_user_corrects_the_run_and_no_bottle_falls(start_daemo
     np.testing.assert_allclose(sample.points[-(100 - sample.connect) :], original[sample.connect :], atol=1e-6)
     guided = sample.guided
     assert np.abs(guided[:, 0] - 0.5).max() > SINGLE.clearance  # the detour went around the bottles
+
