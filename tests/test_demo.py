@@ -1,25 +1,28 @@
-"""``wamrt demo`` runs what exists end to end and reports it."""
+"""``wamrt demo``: the paper's loop end to end on the emulator (one correction here, five by default)."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
 
 
-def test_demo_runs_and_reports(tmp_path: Path) -> None:
+def test_demo_learns_a_trajectory_that_knocks_no_bottle(tmp_path: Path) -> None:
     r = subprocess.run(
-        [sys.executable, "-m", "wamrt", "demo", "--duration", "1.2", "--out", str(tmp_path)],
+        [sys.executable, "-m", "wamrt", "demo", "--trials", "1", "--out", str(tmp_path)],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=300,
     )
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 0, (r.stdout, r.stderr[-3000:])
     out = r.stdout
-    assert "live nodes: emulator-arm1, system" in out
-    assert "pendant Shift+Activate -> ACTIVE" in out
-    assert "safety module: ACTIVE -> IDLE (no position replies" in out  # the heartbeat fault
-    assert "NodeState x" in out and "SystemStatus x" in out and "SafetyStatus x" in out
-    assert "exit code 0" in out
-    assert "bottles knocked B = 2 (C1, D1), path 0.80" in out and "reward R = -2.08" in out
-    assert (tmp_path / "nominal_pass.png").stat().st_size > 10_000
+    assert "nominal straight line:   B = 2 (C1, D1)" in out  # measured by the emulator's MuJoCo bottles
+    assert "learned, replayed:       B = 0" in out
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["nominal"]["knocked"] == ["C1", "D1"] and report["replay"]["knocked"] == []
+    assert report["replay"]["reward"] > report["nominal"]["reward"]
+    s = report["samples"][0]
+    assert s["knocked"] == [] and 0 < s["cut"] < s["connect"] < 100
+    assert (tmp_path / "demo.png").stat().st_size > 10_000
+    assert len(list((tmp_path / "state" / "trajectories").glob("*.json"))) == 4  # run, sample, learned, replay

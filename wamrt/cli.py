@@ -256,7 +256,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from wamrt.demo import run_demo
 
     setup_logging("warning", verbose=args.verbose)
-    return asyncio.run(run_demo(duration=args.duration, out_dir=args.out))
+    return asyncio.run(run_demo(trials=args.trials, hgal=args.hgal, skeleton=args.skeleton, out_dir=args.out,
+                                seed=args.seed, dual=args.dual))  # fmt: skip
 
 
 # -- parser ----------------------------------------------------------------------------------------
@@ -338,7 +339,12 @@ def build_parser() -> argparse.ArgumentParser:
     spass.set_defaults(func=cmd_sim_pass)
 
     demo = sub.add_parser("demo", help="the main job on embedded defaults, no hardware needed")
-    demo.add_argument("--duration", type=float, default=3.0, help="seconds to run the rig")
+    demo.add_argument("--trials", type=int, default=5, help="runs the synthetic user corrects")
+    demo.add_argument("--hgal", action="store_true", help="learn with HGAL instead of HGL")
+    demo.add_argument("--skeleton", choices=["synthetic", "oni"], default="synthetic",
+                      help="oni: the user rendered to depth, 16zT-coded, recorded and tracked")
+    demo.add_argument("--dual", action="store_true", help="the dual-arm task (offline only, see the message)")
+    demo.add_argument("--seed", type=int, default=3)
     demo.add_argument("--out", default="wamrt-demo", help="directory for the demo's plots")
     demo.set_defaults(func=cmd_demo)
 

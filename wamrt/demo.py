@@ -1,112 +1,295 @@
-"""``wamrt demo``: the main job on embedded defaults, no hardware and no config file.
+"""``wamrt demo``: the paper's loop on embedded defaults, no hardware and no config file.
 
-What exists today is the runtime spine and the emulated arm, so that is what the demo runs: a daemon on
-a private loopback endpoint hosting the ``system`` node and an emulated WAM (pucks and safety module on
-a socketcand server on 127.0.0.1), a monitor that watches every wamrt message as an operator would, a
-pendant Shift+Activate over zenoh, and a clean SIGTERM-style stop. With no WAM driver polling positions
-yet (issue 5), the emulated safety module does what the real one does: it idles the arm with a
-heartbeat fault. Then the paper's nominal straight-line trajectory runs in the MuJoCo scene: it knocks
-both bottles (the reason for the user's intervention), and a top view is written. The skeleton source,
-intervention state machine and learner join as they are built.
+Three processes, as a lab would run them: ``wamrt emulate`` (the WAM's pucks and safety module on a
+socketcand server on 127.0.0.1, a MuJoCo plant with the bottles), ``wamrt run`` hosting the WAM driver (its
+500 Hz loop alone in its process), and this process hosting the skeleton source (the synthetic user), the
+intervention FSM, the trajectory store and the learner. Then: the nominal straight line (it knocks both
+bottles), N runs the synthetic user corrects, HGL (or HGAL with ``--hgal``) on the stored samples, the learned
+trajectory replayed on the emulated arm; a report and a top view of every tool path. The bottles are stood up
+again before every run (an emulator-only operator action).
 """
 
 from __future__ import annotations
 
 import asyncio
-import collections
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
 import time
+from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
 
+import numpy as np
+
 from wamrt import keys
-from wamrt.aio import wait_first
 from wamrt.bus import Bus
-from wamrt.config import Config, NodeConfig, ZenohConfig
-from wamrt.messages import PendantCommand, SafetyStatus
+from wamrt.config import Config, NodeConfig, RuntimeConfig, ZenohConfig
+from wamrt.errors import WamrtError
+from wamrt.files import atomic_write_json
+from wamrt.intervention.store import TrajectoryStore
+from wamrt.messages import (
+    ArmState,
+    InterventionCommand,
+    InterventionState,
+    LearnRequest,
+    PendantCommand,
+    SafetyStatus,
+    TrajectoryRecord,
+)
 from wamrt.runtime import Runtime
 from wamrt.session import free_loopback_port, tool_config
+from wamrt.task import SINGLE
 
+RIG = "demo"
 ARM = "arm1"
+RUN_TIMEOUT_S = float(os.environ.get("WAMRT_DEMO_RUN_TIMEOUT", 90.0))
 
 
-def demo_config(port: int, can_port: int) -> Config:
+def driver_config(zenoh_port: int, emu_endpoint: str, can_port: int) -> str:
+    return f'''rig = "{RIG}"
+[zenoh]
+listen = ["tcp/127.0.0.1:{zenoh_port}"]
+connect = ["{emu_endpoint}"]
+[runtime]
+switch_interval_s = 0.0005
+[[nodes]]
+name = "wam-{ARM}"
+kind = "wam"
+critical = true
+[nodes.options]
+arm = "{ARM}"
+wake_settle_s = 0.3
+fifo_priority = 80
+[nodes.options.can]
+interface = "socketcand"
+channel = "can0"
+options = {{ port = {can_port} }}
+'''
+
+
+def host_config(endpoints: list[str], state_dir: Path, skeleton: str, out_dir: Path, seed: int) -> Config:
+    source: dict[str, object] = {"skill": "practised", "seed": seed, "watch_first": 1}
+    if skeleton == "oni":
+        source["record"] = str(out_dir / "user.oni")
     return Config(
-        rig="demo",
-        zenoh=ZenohConfig(listen=[f"tcp/127.0.0.1:{port}"]),
+        rig=RIG,
+        zenoh=ZenohConfig(listen=[f"tcp/127.0.0.1:{free_loopback_port()}"], connect=endpoints),
+        runtime=RuntimeConfig(state_dir=str(state_dir)),
         nodes=[
             NodeConfig(name="system", kind="system"),
-            NodeConfig(name=f"emulator-{ARM}", kind="emulator", options={"arm": ARM, "port": can_port}),
+            NodeConfig(name="trajectories", kind="trajectories"),
+            NodeConfig(name="intervention", kind="intervention",
+                       options={"source": "synthetic", "reset_scene": True}),
+            NodeConfig(name="user", kind="skeleton", backend="rendered" if skeleton == "oni" else "synthetic",
+                       options={"source": source}),
+            NodeConfig(name="learner", kind="learner"),
         ],
-    )
+    )  # fmt: skip
 
 
-ALPHA = 0.1  # reward weight per metre of tool path (DESIGN.md §4, eq. 5)
-
-
-def nominal_pass(out_dir: Path) -> str:
-    """The paper's nominal straight line in the MuJoCo scene: what it knocks, its reward, a top view."""
-    from wamrt.backends.emulator.mujoco_model import single_arm_scene
-    from wamrt.backends.emulator.mujoco_plant import MujocoScene
-    from wamrt.backends.emulator.render import top_view
-    from wamrt.backends.emulator.task_pass import run_pass
-
-    scene = MujocoScene(single_arm_scene())
-    start = scene.bottle_positions()
-    r = run_pass(scene)
-    reward = -ALPHA * r.path_length - len(r.knocked)  # eq. 5
-    plot = top_view(r.tool_path, r.bottles, start, r.knocked, out_dir / "nominal_pass.png",
-                    title=f"nominal line: B = {len(r.knocked)}, R = {reward:.3f}")  # fmt: skip
-    return (
-        f"  nominal straight line A1 -> B1 in MuJoCo: bottles knocked B = {len(r.knocked)}"
-        f" ({', '.join(r.knocked) or 'none'}), path {r.path_length:.3f} m, reward R = {reward:.3f}\n"
-        f"  top view written to {plot}"
-    )
-
-
-async def run_demo(duration: float = 3.0, out_dir: str = "wamrt-demo") -> int:
-    can_port = free_loopback_port()
-    cfg = demo_config(free_loopback_port(), can_port)
-    runtime = Runtime(cfg)
-    t0 = time.monotonic()
-    counts: collections.Counter[str] = collections.Counter()
-    modes: list[str] = []
-    async with asyncio.TaskGroup() as tg:
-        daemon = tg.create_task(runtime.run())
-        await wait_first(runtime.ready.wait(), asyncio.shield(daemon))
-        if daemon.done():  # it could not start: its exception propagates
-            return daemon.result()
-        t_up = time.monotonic() - t0
-        async with await Bus.open(tool_config(cfg.zenoh), "the demo monitor's session") as monitor:
-            sub = monitor.subscribe(f"{keys.rig_prefix(cfg.rig)}/**", None, maxsize=10_000)
-            nodes = await monitor.alive(keys.node_token(cfg.rig, "*"))
-            (reply,) = await monitor.get(
-                keys.arm(cfg.rig, ARM, "pendant"), SafetyStatus, payload=PendantCommand(action="activate")
-            )
-            end = asyncio.get_running_loop().time() + duration
-            while (left := end - asyncio.get_running_loop().time()) > 0:
-                try:
-                    r = await sub.recv(timeout=left)
-                except TimeoutError:
+@contextlib.contextmanager
+def child(
+    argv: list[str], log: Path, ready_port: int | None = None, timeout: float = 30.0
+) -> Iterator[subprocess.Popen]:  # type: ignore[type-arg]
+    """A wamrt child process (stderr to *log*), stopped with SIGTERM on exit; waits for *ready_port* to listen."""
+    with log.open("w") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "wamrt", *argv], stdout=subprocess.DEVNULL, stderr=err,
+                                stdin=subprocess.DEVNULL)  # fmt: skip
+    try:
+        if ready_port is not None:
+            deadline = time.monotonic() + timeout
+            while True:
+                with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", ready_port), 0.2):
                     break
-                counts[type(r.msg).__name__] += 1
-                if isinstance(r.msg, SafetyStatus) and (not modes or modes[-1] != r.msg.mode):
-                    modes.append(r.msg.mode)
-                    last = r.msg
-        t_stop = time.monotonic()
-        runtime.request_stop("demo finished")
-        code = await daemon
-    names = ", ".join(n.rsplit("/", 1)[-1] for n in nodes)
-    print("wamrt demo: runtime spine + emulated WAM (driver, skeleton, FSM and learner are not built yet)")
-    print(f"  daemon up in {t_up * 1e3:.1f} ms; live nodes: {names}")
-    print(f"  emulated wam7w {ARM!r} on socketcand 127.0.0.1:{can_port}, bus can0")
-    print(f"  pendant Shift+Activate -> {reply.msg.mode if reply.msg else reply.error}")
-    if modes:
-        why = f" ({last.last_error})" if last.last_error else ""
-        print(f"  safety module: {' -> '.join(modes)}{why}")
-        print("  (no WAM driver polls positions yet: the module idles the arm, as a real one would)")
-    print(
-        f"  monitored {sum(counts.values())} messages in {duration:.1f} s: "
-        + ", ".join(f"{k} x{v}" for k, v in sorted(counts.items()))
-    )
-    print(f"  graceful stop in {(time.monotonic() - t_stop) * 1e3:.1f} ms, exit code {code}")
-    print(nominal_pass(Path(out_dir)))
-    return code
+                if proc.poll() is not None or time.monotonic() > deadline:
+                    tail = log.read_text()[-800:]
+                    raise WamrtError(f"`wamrt {argv[0]}` did not start (see {log}): {tail.strip()}")
+                time.sleep(0.05)
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+
+
+@contextlib.asynccontextmanager
+async def host(cfg: Config) -> AsyncIterator[Bus]:
+    rt = Runtime(cfg)
+    task = asyncio.create_task(rt.run())
+    try:
+        await asyncio.wait_for(rt.ready.wait(), 30)
+        async with await Bus.open(tool_config(cfg.zenoh), "the demo's monitor session") as bus:
+            yield bus
+    finally:
+        rt.request_stop("demo finished")
+        await task
+
+
+async def play(bus: Bus, trajectory: str | None, what: str) -> tuple[TrajectoryRecord, float]:
+    """One run (approach, play, maybe an intervention): the record the store kept, and its duration."""
+    states = bus.subscribe(keys.intervention(RIG), InterventionState, maxsize=64)
+    arm = bus.subscribe(keys.arm(RIG, ARM, "state"), ArmState, maxsize=4)
+    t0 = time.monotonic()
+    replies = await bus.get(keys.intervention(RIG, "command"), InterventionState, timeout=5,
+                            payload=InterventionCommand(action="start", trajectory=trajectory))  # fmt: skip
+    if not replies or replies[0].msg is None:
+        raise WamrtError(f"{what}: the intervention node did not start the run: {replies}")
+    s = None
+    try:
+        async with asyncio.timeout(RUN_TIMEOUT_S):
+            while True:
+                s = (await states.recv()).msg
+                a = arm.latest()
+                if a is not None and a.msg is not None and a.msg.fault:
+                    raise WamrtError(f"{what}: the arm faulted: {a.msg.fault}")
+                if s.sample is not None and s.phase == "done":
+                    break
+    except TimeoutError:
+        last = "no state" if s is None else f"{s.phase} at point {s.index}, {s.hold_reason or 'no hold'}"
+        raise WamrtError(f"{what}: the run did not finish within {RUN_TIMEOUT_S:.0f} s ({last})") from None
+    finally:
+        states.close()
+        arm.close()
+    return await _record(bus, s.sample), time.monotonic() - t0
+
+
+async def _record(bus: Bus, rid: str) -> TrajectoryRecord:
+    replies = await bus.get(keys.trajectories(RIG, f"get/{rid}"), TrajectoryRecord, timeout=5)
+    if not replies or replies[0].msg is None:
+        raise WamrtError(f"the store did not return {rid}: {replies}")
+    return replies[0].msg
+
+
+def describe(rec: TrajectoryRecord) -> str:
+    knocked = "?" if rec.knocked is None else (", ".join(rec.knocked) or "none")
+    b = "?" if rec.knocked is None else len(rec.knocked)
+    reward = rec.reward if rec.reward is not None else float("nan")
+    return f"B = {b} ({knocked}), path {rec.path_length or 0:.3f} m, reward R = {reward:.3f}"
+
+
+def top_view(runs: list[tuple[str, TrajectoryRecord]], learned: TrajectoryRecord, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from wamrt.files import atomic_write_bytes
+
+    a = SINGLE.arm(ARM)
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    line = a.line()
+    ax.plot(line[:, 1], line[:, 0], "k:", label="nominal (commanded)")
+    for label, rec in runs:
+        p = np.asarray(rec.arms[ARM].points)
+        style = {"color": "0.65", "lw": 0.9} if label.startswith("correction") else {"lw": 2}
+        if label.startswith("correction"):
+            label = "user corrections" if label == "correction 1" else "_nolegend_"
+        ax.plot(p[:, 1], p[:, 0], label=label, **style)
+    lp = np.asarray(learned.arms[ARM].points)
+    ax.plot(lp[:, 1], lp[:, 0], "--", lw=1.5, label=f"learned ({learned.method}, commanded)")
+    for name, (bx, by) in a.bottles.items():
+        ax.add_patch(plt.Circle((by, bx), SINGLE.bottle_radius, color="tab:green", alpha=0.6))
+        ax.add_patch(plt.Circle((by, bx), SINGLE.clearance, fill=False, ls="--", color="tab:green"))
+        ax.annotate(name, (by, bx), ha="center", va="center", fontsize=7)
+    ax.set_xlabel("y [m] (robot frame)")
+    ax.set_ylabel("x [m]")
+    ax.set_aspect("equal")
+    ax.invert_xaxis()
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=3)
+    ax.set_title("wamrt demo: tool paths measured on the emulated arm")
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+async def run_demo(trials: int = 5, hgal: bool = False, skeleton: str = "synthetic", out_dir: str = "wamrt-demo",
+                   seed: int = 3, dual: bool = False) -> int:  # fmt: skip
+    if dual:
+        raise WamrtError(
+            "--dual: two MuJoCo arms, two 500 Hz drivers and the user do not fit in real time on this machine's "
+            "2 cores; the dual-arm task runs offline: `wamrt experiment fig11 --task dual`"
+        )
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.monotonic()
+    timings: dict[str, float] = {}
+    with tempfile.TemporaryDirectory(prefix="wamrt-demo-") as tmp:
+        tmpdir = Path(tmp)
+        state = out / "state"
+        can_port, emu_port, drv_port = free_loopback_port(), free_loopback_port(), free_loopback_port()
+        emu_ep, drv_ep = f"tcp/127.0.0.1:{emu_port}", f"tcp/127.0.0.1:{drv_port}"
+        (tmpdir / "driver.toml").write_text(driver_config(drv_port, emu_ep, can_port))
+        (tmpdir / "emulator.toml").write_text(f'rig = "{RIG}"\n')
+        emulate = ["emulate", "--config", str(tmpdir / "emulator.toml"), "--port", str(can_port), "--listen", emu_ep,
+                   "--fifo", "70"]  # fmt: skip
+        os.environ.setdefault("WAMRT_CONFIG", "")
+        with child(emulate, out / "emulator.log", can_port), \
+                child(["run", "--config", str(tmpdir / "driver.toml")], out / "driver.log", drv_port):  # fmt: skip
+            cfg = host_config([emu_ep, drv_ep], state, skeleton, out, seed)
+            async with host(cfg) as bus:
+                arm = bus.subscribe(keys.arm(RIG, ARM, "state"), ArmState, maxsize=4)
+                async with asyncio.timeout(30):
+                    while (await arm.recv()).msg.phase != "waiting":  # the driver's start-up completed
+                        pass
+                pendant = PendantCommand(action="activate")
+                if not await bus.get(keys.arm(RIG, ARM, "pendant"), SafetyStatus, payload=pendant):
+                    raise WamrtError("the emulated pendant did not answer Shift+Activate")
+                timings["start-up (3 processes, driver start-up, Shift+Activate)"] = time.monotonic() - t_start
+                print("wamrt demo: emulated WAM (MuJoCo) + WAM driver + synthetic user + FSM + store + learner")
+                nominal, dt = await play(bus, None, "the nominal run")
+                timings["nominal run"] = dt
+                print(f"  nominal straight line:   {describe(nominal)}")
+                runs = [("nominal", nominal)]
+                t0 = time.monotonic()
+                samples = []
+                for k in range(trials):
+                    rec, dt = await play(bus, None, f"correction {k + 1}")
+                    samples.append(rec)
+                    runs.append((f"correction {k + 1}", rec))
+                    a = rec.arms[ARM]
+                    print(f"  correction {k + 1} ({dt:4.1f} s): {describe(rec)}, I_cut {a.cut}, I_con {a.connect}")
+                timings[f"{trials} corrected runs"] = time.monotonic() - t0
+                method = "HGAL" if hgal else "HGL"
+                t0 = time.monotonic()
+                request = LearnRequest(method=method, samples=[s.id for s in samples])
+                replies = await bus.get(keys.learner(RIG, "learn"), TrajectoryRecord, timeout=120, target="best",
+                                        payload=request)  # fmt: skip
+                if not replies or replies[0].msg is None:
+                    raise WamrtError(f"learning failed: {replies[0].error if replies else 'no learner answered'}")
+                learned = replies[0].msg
+                timings[f"learning ({method})"] = time.monotonic() - t0
+                print(f"  learned with {method} from {len(samples)} samples: {learned.note}")
+                replay, dt = await play(bus, learned.id, "the replay")
+                timings["replay of the learned trajectory"] = dt
+                runs.append(("learned, replayed", replay))
+                print(f"  learned, replayed:       {describe(replay)}")
+    plot = top_view(runs, learned, out / "demo.png")
+    timings["total"] = time.monotonic() - t_start
+    print("  timings: " + "; ".join(f"{k} {v:.1f} s" for k, v in timings.items()))
+    sample_rows = [
+        {"id": s.id, "knocked": s.knocked, "reward": s.reward, "cut": s.arms[ARM].cut, "connect": s.arms[ARM].connect}
+        for s in samples
+    ]
+    report = {
+        "nominal": {"knocked": nominal.knocked, "reward": nominal.reward, "path_length": nominal.path_length},
+        "samples": sample_rows,
+        "learned": {"id": learned.id, "method": learned.method, "note": learned.note},
+        "replay": {"knocked": replay.knocked, "reward": replay.reward, "path_length": replay.path_length},
+        "timings_s": timings,
+        "store": str(TrajectoryStore(state).dir),
+    }
+    atomic_write_json(out / "report.json", report)
+    print(f"  bottles knocked: {len(nominal.knocked or [])} before, {len(replay.knocked or [])} after learning")
+    print(f"  wrote {plot}, {out / 'report.json'}; samples in {TrajectoryStore(state).dir}")
+    return 0 if replay.knocked == [] else 1

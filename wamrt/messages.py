@@ -280,6 +280,13 @@ class InterventionState(Message):
     stamp: float = 0.0
 
 
+class InterventionCommand(Message):
+    """A command to the intervention node (queryable ``wamrt/{rig}/intervention/command``)."""
+
+    action: Literal["start", "pause", "resume", "abort"]
+    trajectory: str | None = None  # start: a stored trajectory's id; default: the nominal straight line
+
+
 class TrajectoryArm(msgspec.Struct, kw_only=True):
     """One arm's part of a trajectory record: robot-frame (x, y, z) points at 10 Hz."""
 

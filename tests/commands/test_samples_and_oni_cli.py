@@ -9,12 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from wamrt.bench.oni import samples_dir
 from wamrt.cli import main
 from wamrt.intervention.store import TrajectoryStore, record_from_sample
 from wamrt.learning.sample import Sample
 from wamrt.task import SINGLE
 
-ONI = Path(__file__).resolve().parents[3] / "shared" / "data" / "oni" / "kinect_3dj_test.oni"
+ONI = samples_dir() / "kinect_3dj_test.oni"
 
 
 def stored(tmp_path: Path) -> str:

@@ -33,6 +33,7 @@ from wamrt.messages import (
     BottleState,
     DirectionalPoint,
     GestureEvent,
+    InterventionCommand,
     InterventionState,
     SkeletonFrame,
     TrajectoryArm,
@@ -45,11 +46,6 @@ from wamrt.task import Task, task
 Positive = Annotated[float, Meta(gt=0)]
 
 
-class InterventionCommand(msgspec.Struct, forbid_unknown_fields=True):
-    action: Literal["start", "pause", "resume", "abort"]
-    trajectory: str | None = None  # a stored trajectory's id (start); default: the nominal straight line
-
-
 class InterventionOptions(msgspec.Struct, forbid_unknown_fields=True):
     task: Literal["single", "dual"] = "single"
     source: Literal["user", "synthetic"] = "user"  # who corrects: recorded with every sample
@@ -60,6 +56,7 @@ class InterventionOptions(msgspec.Struct, forbid_unknown_fields=True):
     lost_timeout_s: Positive = 0.3
     arm_timeout_s: Positive = 0.5  # no ArmState for this long: the arm is gone, the run pauses
     store_dir: str | None = None  # default: the runtime's state directory
+    reset_scene: bool = False  # emulator only: stand the bottles up when a run starts playing
 
 
 def path_length(points: np.ndarray) -> float:
@@ -174,6 +171,21 @@ class InterventionNode(Node):
                     self.fsm.on_raise(now)
         return ok
 
+    async def _reset_scene_if_needed(self) -> None:
+        """Before the first point is played: the emulator stands the bottles up (only when all tools are there,
+        i.e. on the tick that leaves APPROACH; checked again by the FSM itself)."""
+        assert self.fsm is not None
+        tol = self.fsm.config.approach_tolerance
+        if not all(t.tool is not None and np.linalg.norm(t.tool - t.original[0]) < tol for t in self.fsm.arms.values()):
+            return
+        replies = await self.ctx.bus.get(f"{keys.rig_prefix(self.ctx.rig)}/scene/reset", BottleState, timeout=2.0)
+        got = [r.msg for r in replies if r.msg is not None]
+        if got:
+            self._last_bottles = got[0]
+            self._knocked_before = set(got[0].knocked)
+        else:
+            self.log.warning("no emulator answered the scene reset: bottles knocked before this run count")
+
     def _finish(self) -> None:
         """Store what the run produced: the corrected sample, or (no intervention) the run as played, with
         the tool path the arms took, the bottles the emulator saw knocked over and the reward (eq. 5)."""
@@ -215,6 +227,8 @@ class InterventionNode(Node):
                     self.begin()
                 if self.fsm is not None and ready and not self.paused:
                     was = self.fsm.phase
+                    if was == "approach" and o.reset_scene:
+                        await self._reset_scene_if_needed()
                     for arm, p in self.fsm.tick(now).items():
                         self.targets[arm].put(DirectionalPoint(x=float(p[0]), y=float(p[1]), z=float(p[2]),
                                                                seq=self._seq, stamp=time.time()))  # fmt: skip

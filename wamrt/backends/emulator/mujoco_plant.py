@@ -45,6 +45,19 @@ class MujocoScene:
                          for b in spec.bottles]  # fmt: skip
         mujoco.mj_forward(self.model, self.data)
         self._spots = self.data.xpos[self._bottles, :2].copy() if self._bottles else np.zeros((0, 2))
+        self._bottle_qpos = {
+            b: self.data.qpos[self.model.jnt_qposadr[self.model.body_jntadr[b]] :][:7].copy() for b in self._bottles
+        }
+
+    def reset_bottles(self) -> None:
+        """Stand every bottle back on its spot, at rest (the operator between two runs)."""
+        with self.lock:
+            for b, qpos in self._bottle_qpos.items():
+                j = self.model.body_jntadr[b]
+                a, d = self.model.jnt_qposadr[j], self.model.jnt_dofadr[j]
+                self.data.qpos[a : a + 7] = qpos
+                self.data.qvel[d : d + 6] = 0.0
+            mujoco.mj_forward(self.model, self.data)
 
     @property
     def time(self) -> float:

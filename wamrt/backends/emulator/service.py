@@ -163,6 +163,10 @@ class EmulatorNode(Node):
         )
         self.status_pub = self.ctx.bus.publisher(keys.arm(self.ctx.rig, o.arm, "safety"), SafetyStatus)
         self.pendant_q = self.ctx.bus.queryable(keys.arm(self.ctx.rig, o.arm, "pendant"), PendantCommand)
+        self.reset_q = (
+            self.ctx.bus.queryable(f"{keys.rig_prefix(self.ctx.rig)}/scene/reset")
+            if self.scene is not None and o.scene_arm == 1 else None
+        )  # fmt: skip
         self.log.info("emulated %s %r on %s bus %s", o.model, o.arm, where, o.channel)
         self._seq = 0
 
@@ -187,6 +191,15 @@ class EmulatorNode(Node):
         positions = {k: [round(float(x), 4) for x in v] for k, v in self.scene.bottle_positions().items()}
         return BottleState(knocked=knocked, count=len(knocked), positions=positions, stamp=time.time())
 
+    async def _reset_scene(self, req: Request) -> BottleState:  # type: ignore[type-arg]
+        """``wamrt/{rig}/scene/reset``: the bottles stood up again (an emulator-only operator action)."""
+        assert self.scene is not None
+        self.scene.reset_bottles()
+        state = self.bottle_state()
+        if self.bottles_pub is not None:
+            self.bottles_pub.put(state)
+        return state
+
     async def _pendant(self, req: Request[PendantCommand]) -> SafetyStatus:
         assert req.msg is not None
         self.arm.pendant(req.msg.action)
@@ -198,6 +211,8 @@ class EmulatorNode(Node):
         o: EmulatorOptions = self.ctx.options  # type: ignore[assignment]
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self.pendant_q.serve(self._pendant))
+            if self.reset_q is not None:
+                tg.create_task(self.reset_q.serve(self._reset_scene))
             last_key: tuple[object, ...] = ()
             last_sent = 0.0
             reported_errors = 0
@@ -240,6 +255,7 @@ class EmulatorNode(Node):
             getattr(self, "load_pub", None),
             getattr(self, "bottles_pub", None),
             getattr(self, "pendant_q", None),
+            getattr(self, "reset_q", None),
         ):
             if item is not None:
                 item.close()

@@ -23,7 +23,8 @@ class RenderedSource(SkeletonSource):
     Options = RenderedOptions
 
     def __init__(self, options: RenderedOptions, **_: object) -> None:
-        self.synthetic = SyntheticSource(SyntheticOptions(options.task, options.skill, options.seed, options.rate_hz))
+        user = SyntheticOptions(options.task, options.skill, options.seed, options.rate_hz, options.watch_first)
+        self.synthetic = SyntheticSource(user)
         self.rate_hz = options.rate_hz
         self.camera = DepthCamera()
         self.renderer = BodyRenderer(self.camera, seed=options.seed)

@@ -17,6 +17,7 @@ class SyntheticOptions(msgspec.Struct, forbid_unknown_fields=True):
     skill: str | float = "practised"  # a preset name, or familiarity 0 (first time) … 1 (practised)
     seed: int = 0
     rate_hz: float = 30.0
+    watch_first: int = 0  # runs the user only watches before intervening (the demo's nominal run)
 
 
 def skill_value(skill: str | float) -> str | float:
@@ -36,6 +37,7 @@ class SyntheticSource(SkeletonSource):
         self.user = SyntheticUser(options.task, skill_value(options.skill), options.seed)
         self.rate_hz = options.rate_hz
         self._phase: str | None = None
+        self.watch_first = options.watch_first
         self._trials = 0
         self._watching = False
 
@@ -52,5 +54,7 @@ class SyntheticSource(SkeletonSource):
             if self._trials:
                 self.user.new_trial()
             self._trials += 1
-        self._watching = self._trials > 0 and state.phase not in ("idle", "approach", "done")
+        # The user corrects nominal runs after the first watch_first, and trusts a learned trajectory's replay.
+        correcting = self._trials > self.watch_first and state.trajectory is None
+        self._watching = correcting and state.phase not in ("idle", "approach", "done")
         self._phase = state.phase
