@@ -187,6 +187,8 @@ def emulate_config(cfg: Config, args: argparse.Namespace) -> Config:
             options["viewer"] = True
         if getattr(args, "fifo", None):
             options["fifo_priority"] = args.fifo
+        if getattr(args, "loss", 0) or getattr(args, "corrupt", 0):
+            options |= {"inject_loss": args.loss, "inject_corrupt": args.corrupt}
         nodes.append(NodeConfig(name=f"emulator-{arm.name}", kind="emulator", backend=args.plant, options=options))
     listen = args.listen or ["tcp/127.0.0.1:7448"]
     connect = [e for e in (args.connect or tool_endpoints(cfg.zenoh)) if e not in listen]  # not itself
@@ -318,6 +320,9 @@ def build_parser() -> argparse.ArgumentParser:
     emulate.add_argument("--plant", choices=["mujoco", "kinematic"], default="mujoco", help="physics plant")
     emulate.add_argument("--viewer", action="store_true", help="open MuJoCo's viewer (needs a display)")
     emulate.add_argument("--fifo", type=int, metavar="PRIO", help="SCHED_FIFO priority of the physics and CAN threads")
+    emulate.add_argument("--loss", type=float, default=0.0, metavar="P", help="fault injection: frames lost")
+    emulate.add_argument("--corrupt", type=float, default=0.0, metavar="P",
+                         help="fault injection: frames damaged (receivers see error frames)")
     emulate.set_defaults(func=cmd_emulate)
 
     pendant = sub.add_parser("pendant", help="press a pendant button on an emulated arm")

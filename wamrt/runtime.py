@@ -162,6 +162,9 @@ class NodeSupervisor:
 
 
 def _describe(err: BaseException) -> str:
+    """One line for an error; a TaskGroup's ExceptionGroup is unwrapped to the errors inside it."""
+    if isinstance(err, BaseExceptionGroup):
+        return "; ".join(_describe(e) for e in err.exceptions)
     text = str(err)
     return f"{type(err).__name__}: {text}" if text else type(err).__name__
 

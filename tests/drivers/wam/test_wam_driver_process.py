@@ -85,9 +85,9 @@ async def driver_against(emu_endpoint: str, can_port: int) -> AsyncIterator[Driv
         await task
 
 
-def emulator(start_daemon):  # type: ignore[no-untyped-def]
+def emulator(start_daemon, *extra: str):  # type: ignore[no-untyped-def]
     can_port = free_port()
-    return start_daemon(command=("emulate", "--port", str(can_port), "--fifo", "70"), rig=RIG), can_port
+    return start_daemon(command=("emulate", "--port", str(can_port), "--fifo", "70", *extra), rig=RIG), can_port
 
 
 @contextlib.contextmanager
@@ -152,3 +152,17 @@ async def test_emulator_killed_mid_loop_faults_within_100_ms(start_daemon) -> No
         s = await drv.until(lambda s: s.fault is not None, 5)
         assert s.phase == "faulted" and s.tau == [0.0] * 7, s  # stopped commanding
         assert s.fault_at is not None and s.fault_at - killed_at <= 0.1 + 0.01, (s.fault, s.fault_at - killed_at)
+
+
+async def test_lossy_bus_the_arm_holds_and_the_misses_are_counted(start_daemon) -> None:
+    """2 % of frames lost and 1 % damaged on the wire (fault injection in the emulator's socketcand hub)."""
+    emu, can_port = emulator(start_daemon, "--loss", "0.02", "--corrupt", "0.01")
+    async with driver_against(emu.endpoint, can_port) as drv:
+        await drv.activate()
+        await asyncio.sleep(1.0)
+        q0 = np.array((await drv.state()).q)
+        await asyncio.sleep(2.0)  # > 1 s: the loop statistics in the state are recomputed once a second
+        s = await drv.state()
+        assert s.fault is None and s.safety == "ACTIVE", (s.fault, s.message)
+        assert np.abs(np.array(s.q) - q0).max() < 0.01  # still holds against gravity
+        assert s.loop["missed_cycles"] > 0  # torques skipped on the cycles that lost a reply

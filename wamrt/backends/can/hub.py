@@ -72,6 +72,40 @@ class Attachment:
         self.detach()
 
 
+class FaultInjection:
+    """Frames lost or damaged on the wire at set rates (seeded), for fault-injection tests and soaks.
+
+    A damaged frame fails its CRC on a real bus: every receiver sees an error frame instead (python-can's
+    ``is_error_frame``), never wrong data. Only frames whose ID matches ``ids`` (default: all) are affected.
+    """
+
+    def __init__(self, loss: float = 0.0, corrupt: float = 0.0, seed: int = 0, ids: set[int] | None = None) -> None:
+        import random
+
+        if not (0.0 <= loss <= 1.0 and 0.0 <= corrupt <= 1.0):
+            raise ValueError(f"fault rates must be in [0, 1], not loss={loss}, corrupt={corrupt}")
+        self.loss, self.corrupt, self.ids = loss, corrupt, ids
+        self._rng = random.Random(seed)
+        self._lock = threading.Lock()
+        self.lost = 0
+        self.corrupted = 0
+
+    def apply(self, msg: can.Message) -> can.Message | None:
+        """*msg* as it arrives: None (lost), an error frame (damaged), or itself."""
+        if self.ids is not None and msg.arbitration_id not in self.ids:
+            return msg
+        with self._lock:
+            r = self._rng.random()
+            if r < self.loss:
+                self.lost += 1
+                return None
+            if r < self.loss + self.corrupt:
+                self.corrupted += 1
+                return can.Message(arbitration_id=msg.arbitration_id, is_error_frame=True, dlc=0,
+                                   is_extended_id=msg.is_extended_id)  # fmt: skip
+        return msg
+
+
 class CanHub:
     """A named CAN bus: fans frames out to its participants and keeps bus-load counters.
 
@@ -90,8 +124,10 @@ class CanHub:
         worst_case_stuffing: bool = False,
         max_backlog: int = 1000,
         clock: Callable[[], float] = time.monotonic,
+        faults: FaultInjection | None = None,
     ) -> None:
         self.name = name
+        self.faults = faults
         self.bitrate = bitrate
         self.limit = limit
         self.slack = slack
@@ -176,6 +212,12 @@ class CanHub:
         """Like :meth:`send`, but the hub takes *msg* itself and stamps it (for transports that build a
         fresh message per frame)."""
         bits = frame_bits(msg, worst_case=self.worst_case_stuffing)
+        if self.faults is not None:
+            injected = self.faults.apply(msg)
+            if injected is None:
+                self._load.record_drop()
+                return True  # lost on the wire: the sender cannot tell
+            msg = injected
         if self.limit and (self._loop is not None or self._bind_running_loop()):
             with self._lock:
                 now = self._clock()

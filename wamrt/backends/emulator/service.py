@@ -19,7 +19,7 @@ import msgspec
 from msgspec import Meta
 
 from wamrt import keys
-from wamrt.backends.can.hub import CanHub
+from wamrt.backends.can.hub import CanHub, FaultInjection
 from wamrt.backends.can.recording import HubRecorder
 from wamrt.backends.can.socketcand import ThreadedSocketcandServer
 from wamrt.backends.can.transport import open_bus
@@ -62,6 +62,10 @@ class EmulatorOptions(msgspec.Struct, forbid_unknown_fields=True):
     # SCHED_FIFO for the clock (physics) and socketcand threads, where permitted: a starved emulator would
     # answer late and time out its own host (runtime.md §7: FIFO on every latency-critical thread or none)
     fifo_priority: Annotated[int, Meta(ge=1, le=99)] | None = None
+    # Fault injection on the bus (tests, soaks): frames lost / damaged (error frames) at these rates, seeded.
+    inject_loss: Annotated[float, Meta(ge=0, le=1)] = 0.0
+    inject_corrupt: Annotated[float, Meta(ge=0, le=1)] = 0.0
+    inject_seed: int = 0
 
 
 def open_viewer(scene: MujocoScene | None):  # type: ignore[no-untyped-def]
@@ -119,7 +123,9 @@ class EmulatorNode(Node):
 
     async def configure(self) -> None:
         o: EmulatorOptions = self.ctx.options  # type: ignore[assignment]
-        self.hub = CanHub(o.channel, limit=o.bus_limit)
+        faults = (FaultInjection(o.inject_loss, o.inject_corrupt, o.inject_seed)
+                  if o.inject_loss or o.inject_corrupt else None)  # fmt: skip
+        self.hub = CanHub(o.channel, limit=o.bus_limit, faults=faults)
         self.scene: MujocoScene | None = None
         self.arm = EmulatedArm(
             o.model,

@@ -122,13 +122,18 @@ class PuckBus:
         self.buffers.clear()
 
     # -- properties (§3) ----------------------------------------------------------------------------
-    def get(self, puck: RemotePuck, name: str, timeout: float = DEFAULT_TIMEOUT) -> int:
-        """GET a property; a missing or malformed reply raises :class:`PuckError` saying what was expected."""
+    def get(self, puck: RemotePuck, name: str, timeout: float = DEFAULT_TIMEOUT, retries: int = 2) -> int:
+        """GET a property (asked again up to *retries* times when no reply comes: a GET is idempotent and a
+        frame can be lost); a missing or malformed reply raises :class:`PuckError` saying what was expected."""
         pid = puck.pid(name)
-        self.send(host_to(puck.node_id), frames.encode_get(pid))
-        data = self.read(reply_id(puck.node_id), timeout)
-        if data is None:
-            raise PuckError(f"{self.name}: puck {puck.node_id} did not answer GET {name} within {timeout * 1e3:.0f} ms")
+        for _ in range(retries + 1):
+            self.send(host_to(puck.node_id), frames.encode_get(pid))
+            data = self.read(reply_id(puck.node_id), timeout)
+            if data is not None:
+                break
+        else:
+            raise PuckError(f"{self.name}: puck {puck.node_id} did not answer GET {name} "
+                            f"({retries + 1} tries of {timeout * 1e3:.0f} ms)")  # fmt: skip
         try:
             prop, value = frames.decode_reply(data)
         except frames.FrameError as err:
