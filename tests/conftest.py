@@ -63,8 +63,10 @@ def notify_socket(tmp_path: Path) -> Iterator[NotifySocket]:
     ns.close()
 
 
-def config_text(port: int, rig: str = "test", nodes: str = "", extra: str = "", connect: tuple[str, ...] = ()) -> str:
-    body = f'rig = "{rig}"\n{extra}\n[zenoh]\nlisten = ["tcp/127.0.0.1:{port}"]\n'
+def config_text(
+    port: int, rig: str = "test", nodes: str = "", extra: str = "", connect: tuple[str, ...] = (), zenoh: str = ""
+) -> str:
+    body = f'rig = "{rig}"\n{extra}\n[zenoh]\nlisten = ["tcp/127.0.0.1:{port}"]\n{zenoh}\n'
     if connect:
         body += "connect = [" + ", ".join(f'"{e}"' for e in connect) + "]\n"
     if nodes:
@@ -111,12 +113,13 @@ def start_daemon(tmp_path: Path, notify_socket: NotifySocket) -> Iterator:
         rig: str = "test",
         command: tuple[str, ...] = ("run",),
         connect: tuple[str, ...] = (),
+        zenoh: str = "",
         **env: str,
     ) -> Daemon:
         """``wamrt run`` (or another *command*, e.g. ``("emulate", ...)``) with a config on a free port."""
         port = free_port()
         cfg = tmp_path / f"wamrt-{port}.toml"
-        cfg.write_text(config_text(port, rig=rig, nodes=nodes, extra=extra, connect=connect))
+        cfg.write_text(config_text(port, rig=rig, nodes=nodes, extra=extra, connect=connect, zenoh=zenoh))
         argv = [*command, "--config", str(cfg)]
         if command[0] == "emulate":
             argv += ["--listen", f"tcp/127.0.0.1:{port}"]

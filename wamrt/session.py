@@ -105,6 +105,9 @@ def tool_config(zc: ZenohConfig, connect: list[str] | None = None) -> zenoh.Conf
     _insert(cfg, "connect/endpoints", endpoints)
     _insert(cfg, "scouting/multicast/enabled", False)
     _insert(cfg, "scouting/gossip/enabled", False)
+    for path, value in zc.options.items():  # e.g. the tool's credentials (transport/auth/usrpwd)
+        if not path.startswith("access_control"):
+            _insert(cfg, path, value)
     # A tool borrows the file's TLS settings, not the daemon's access-control rules (which name the
     # daemon's peers and would make the tool's own session drop what it asks for).
     _insert(cfg, "access_control/enabled", False)
