@@ -303,7 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
     show.set_defaults(func=cmd_config_show)
 
     bench = sub.add_parser("bench", help="run a benchmark, print its figures and write JSON")
-    bench.add_argument("what", choices=["bus", "emulator", "physics", "loop", "oni", "learning", "tracker"])
+    bench.add_argument("what", choices=["bus", "emulator", "physics", "loop", "oni", "learning", "tracker", "soak"])
     bench.add_argument("--count", type=int, default=5000, help="round trips to time")
     bench.add_argument("--seconds", type=float, help="duration of the timed run (default: 3 s; loop: 60 s)")
     bench.add_argument("--out", help="JSON output file (default bench/results/WHAT.json)")

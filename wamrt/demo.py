@@ -213,6 +213,40 @@ def top_view(runs: list[tuple[str, TrajectoryRecord]], learned: TrajectoryRecord
     return atomic_write_bytes(path, buf.getvalue())
 
 
+@contextlib.asynccontextmanager
+async def demo_rig(out: Path, skeleton: str = "synthetic", seed: int = 3) -> AsyncIterator[tuple[Bus, dict[str, int]]]:
+    """The demo's three processes, started, the driver up and the arm activated: (the monitor bus, pids)."""
+    with tempfile.TemporaryDirectory(prefix="wamrt-demo-") as tmp:
+        tmpdir = Path(tmp)
+        can_port, emu_port, drv_port = free_loopback_port(), free_loopback_port(), free_loopback_port()
+        emu_ep, drv_ep = f"tcp/127.0.0.1:{emu_port}", f"tcp/127.0.0.1:{drv_port}"
+        (tmpdir / "driver.toml").write_text(driver_config(drv_port, emu_ep, can_port))
+        (tmpdir / "emulator.toml").write_text(f'rig = "{RIG}"\n')
+        emulate = ["emulate", "--config", str(tmpdir / "emulator.toml"), "--port", str(can_port), "--listen", emu_ep,
+                   "--fifo", "70"]  # fmt: skip
+        run = ["run", "--config", str(tmpdir / "driver.toml")]
+        with child(emulate, out / "emulator.log", can_port) as emu, child(run, out / "driver.log", drv_port) as drv:
+            cfg = host_config([emu_ep, drv_ep], out / "state", skeleton, out, seed)
+            async with host(cfg) as bus:
+                arm = bus.subscribe(keys.arm(RIG, ARM, "state"), ArmState, maxsize=4)
+                async with asyncio.timeout(30):
+                    while (await arm.recv()).msg.phase != "waiting":  # the driver's start-up completed
+                        pass
+                arm.close()
+                pendant = PendantCommand(action="activate")
+                if not await bus.get(keys.arm(RIG, ARM, "pendant"), SafetyStatus, payload=pendant):
+                    raise WamrtError("the emulated pendant did not answer Shift+Activate")
+                yield bus, {"emulator": emu.pid, "driver": drv.pid, "demo": os.getpid()}
+
+
+async def learn(bus: Bus, method: str, sample_ids: list[str]) -> TrajectoryRecord:
+    request = LearnRequest(method=method, samples=sample_ids)  # type: ignore[arg-type]
+    replies = await bus.get(keys.learner(RIG, "learn"), TrajectoryRecord, timeout=120, target="best", payload=request)
+    if not replies or replies[0].msg is None:
+        raise WamrtError(f"learning failed: {replies[0].error if replies else 'no learner answered'}")
+    return replies[0].msg
+
+
 async def run_demo(trials: int = 5, hgal: bool = False, skeleton: str = "synthetic", out_dir: str = "wamrt-demo",
                    seed: int = 3, dual: bool = False) -> int:  # fmt: skip
     if dual:
@@ -224,56 +258,32 @@ async def run_demo(trials: int = 5, hgal: bool = False, skeleton: str = "synthet
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.monotonic()
     timings: dict[str, float] = {}
-    with tempfile.TemporaryDirectory(prefix="wamrt-demo-") as tmp:
-        tmpdir = Path(tmp)
-        state = out / "state"
-        can_port, emu_port, drv_port = free_loopback_port(), free_loopback_port(), free_loopback_port()
-        emu_ep, drv_ep = f"tcp/127.0.0.1:{emu_port}", f"tcp/127.0.0.1:{drv_port}"
-        (tmpdir / "driver.toml").write_text(driver_config(drv_port, emu_ep, can_port))
-        (tmpdir / "emulator.toml").write_text(f'rig = "{RIG}"\n')
-        emulate = ["emulate", "--config", str(tmpdir / "emulator.toml"), "--port", str(can_port), "--listen", emu_ep,
-                   "--fifo", "70"]  # fmt: skip
-        os.environ.setdefault("WAMRT_CONFIG", "")
-        with child(emulate, out / "emulator.log", can_port), \
-                child(["run", "--config", str(tmpdir / "driver.toml")], out / "driver.log", drv_port):  # fmt: skip
-            cfg = host_config([emu_ep, drv_ep], state, skeleton, out, seed)
-            async with host(cfg) as bus:
-                arm = bus.subscribe(keys.arm(RIG, ARM, "state"), ArmState, maxsize=4)
-                async with asyncio.timeout(30):
-                    while (await arm.recv()).msg.phase != "waiting":  # the driver's start-up completed
-                        pass
-                pendant = PendantCommand(action="activate")
-                if not await bus.get(keys.arm(RIG, ARM, "pendant"), SafetyStatus, payload=pendant):
-                    raise WamrtError("the emulated pendant did not answer Shift+Activate")
-                timings["start-up (3 processes, driver start-up, Shift+Activate)"] = time.monotonic() - t_start
-                print("wamrt demo: emulated WAM (MuJoCo) + WAM driver + synthetic user + FSM + store + learner")
-                nominal, dt = await play(bus, None, "the nominal run")
-                timings["nominal run"] = dt
-                print(f"  nominal straight line:   {describe(nominal)}")
-                runs = [("nominal", nominal)]
-                t0 = time.monotonic()
-                samples = []
-                for k in range(trials):
-                    rec, dt = await play(bus, None, f"correction {k + 1}")
-                    samples.append(rec)
-                    runs.append((f"correction {k + 1}", rec))
-                    a = rec.arms[ARM]
-                    print(f"  correction {k + 1} ({dt:4.1f} s): {describe(rec)}, I_cut {a.cut}, I_con {a.connect}")
-                timings[f"{trials} corrected runs"] = time.monotonic() - t0
-                method = "HGAL" if hgal else "HGL"
-                t0 = time.monotonic()
-                request = LearnRequest(method=method, samples=[s.id for s in samples])
-                replies = await bus.get(keys.learner(RIG, "learn"), TrajectoryRecord, timeout=120, target="best",
-                                        payload=request)  # fmt: skip
-                if not replies or replies[0].msg is None:
-                    raise WamrtError(f"learning failed: {replies[0].error if replies else 'no learner answered'}")
-                learned = replies[0].msg
-                timings[f"learning ({method})"] = time.monotonic() - t0
-                print(f"  learned with {method} from {len(samples)} samples: {learned.note}")
-                replay, dt = await play(bus, learned.id, "the replay")
-                timings["replay of the learned trajectory"] = dt
-                runs.append(("learned, replayed", replay))
-                print(f"  learned, replayed:       {describe(replay)}")
+    state = out / "state"
+    async with demo_rig(out, skeleton, seed) as (bus, _procs):
+        timings["start-up (3 processes, driver start-up, Shift+Activate)"] = time.monotonic() - t_start
+        print("wamrt demo: emulated WAM (MuJoCo) + WAM driver + synthetic user + FSM + store + learner")
+        nominal, dt = await play(bus, None, "the nominal run")
+        timings["nominal run"] = dt
+        print(f"  nominal straight line:   {describe(nominal)}")
+        runs = [("nominal", nominal)]
+        t0 = time.monotonic()
+        samples = []
+        for k in range(trials):
+            rec, dt = await play(bus, None, f"correction {k + 1}")
+            samples.append(rec)
+            runs.append((f"correction {k + 1}", rec))
+            a = rec.arms[ARM]
+            print(f"  correction {k + 1} ({dt:4.1f} s): {describe(rec)}, I_cut {a.cut}, I_con {a.connect}")
+        timings[f"{trials} corrected runs"] = time.monotonic() - t0
+        method = "HGAL" if hgal else "HGL"
+        t0 = time.monotonic()
+        learned = await learn(bus, method, [s.id for s in samples])
+        timings[f"learning ({method})"] = time.monotonic() - t0
+        print(f"  learned with {method} from {len(samples)} samples: {learned.note}")
+        replay, dt = await play(bus, learned.id, "the replay")
+        timings["replay of the learned trajectory"] = dt
+        runs.append(("learned, replayed", replay))
+        print(f"  learned, replayed:       {describe(replay)}")
     plot = top_view(runs, learned, out / "demo.png")
     timings["total"] = time.monotonic() - t_start
     print("  timings: " + "; ".join(f"{k} {v:.1f} s" for k, v in timings.items()))

@@ -1,0 +1,76 @@
+"""``wamrt bench soak``: repeated interventions and learning on the emulator for a while (default 30 min).
+
+The demo's three processes run once; then, round after round: a run the synthetic user corrects, and every
+five samples HGL and a replay of the learned trajectory. Recorded per round: the resident memory of the
+three processes, the driver's loop statistics, bottles knocked, faults. Reports memory growth (first vs
+last quarter, MiB), the loop figures and every fault; writes JSON.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from pathlib import Path
+from typing import Any
+
+from wamrt import keys
+from wamrt.demo import ARM, RIG, demo_rig, learn, play
+from wamrt.errors import WamrtError
+from wamrt.messages import ArmState
+
+from .common import write_json
+
+
+def rss_mib(pid: int) -> float:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
+
+
+async def soak(seconds: float, out: Path) -> dict[str, Any]:
+    rounds: list[dict[str, Any]] = []
+    faults: list[str] = []
+    t0 = time.monotonic()
+    async with demo_rig(out) as (bus, pids):
+        await play(bus, None, "the first (watched) run")
+        samples: list[str] = []
+        states = bus.subscribe(keys.arm(RIG, ARM, "state"), ArmState, maxsize=2)
+        while time.monotonic() - t0 < seconds:
+            kind = "sample"
+            try:
+                rec, dt = await play(bus, None, f"round {len(rounds) + 1}")
+                samples.append(rec.id)
+                if len(samples) % 5 == 0:
+                    learned = await learn(bus, "HGL", samples[-5:])
+                    rec, dt2 = await play(bus, learned.id, "a replay")
+                    dt += dt2
+                    kind = "sample+learn+replay"
+            except WamrtError as err:
+                faults.append(f"{time.monotonic() - t0:.0f} s: {err}")
+                break
+            arm = states.latest()
+            loop = arm.msg.loop if arm is not None and arm.msg is not None else {}
+            rounds.append({"t_s": time.monotonic() - t0, "kind": kind, "seconds": dt, "knocked": rec.knocked,
+                           "rss_mib": {k: rss_mib(p) for k, p in pids.items()}, "loop": loop})  # fmt: skip
+            print(f"  {rounds[-1]['t_s']:7.0f} s  {kind:<20} B {len(rec.knocked or [])}  RSS "
+                  + " ".join(f"{k} {v:.0f}" for k, v in rounds[-1]["rss_mib"].items())
+                  + f" MiB  loop p99 {loop.get('period_p99_ms', 0):.2f} ms overruns {loop.get('overruns', 0):.0f}",
+                  flush=True)  # fmt: skip
+    q = max(1, len(rounds) // 4)
+    growth = {k: sum(r["rss_mib"][k] for r in rounds[-q:]) / q - sum(r["rss_mib"][k] for r in rounds[:q]) / q
+              for k in (rounds[0]["rss_mib"] if rounds else {})}  # fmt: skip
+    return {"benchmark": "soak", "seconds": time.monotonic() - t0, "rounds": rounds, "faults": faults,
+            "rss_growth_mib": growth, "knocked_rounds": sum(1 for r in rounds if r["knocked"])}  # fmt: skip
+
+
+def main(count: int = 0, seconds: float = 1800.0, out: str = "bench/results/soak.json") -> int:
+    print(f"wamrt bench soak: {seconds:.0f} s of interventions and learning on the emulator")
+    doc = asyncio.run(soak(seconds, Path(out).with_suffix("")))
+    print(f"  {len(doc['rounds'])} rounds, faults: {doc['faults'] or 'none'}; RSS growth (MiB, first vs last "
+          f"quarter): " + ", ".join(f"{k} {v:+.1f}" for k, v in doc["rss_growth_mib"].items()))  # fmt: skip
+    print(f"wrote {write_json(doc, out)}")
+    return 0
