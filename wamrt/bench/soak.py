@@ -31,6 +31,16 @@ def rss_mib(pid: int) -> float:
     return float("nan")
 
 
+async def recover(bus) -> None:  # type: ignore[no-untyped-def]
+    """Abort the run, Shift-idle, the driver's start-up again (``recover``), Shift-activate."""
+    from wamrt.messages import ArmCommand, InterventionCommand, InterventionState, PendantCommand, SafetyStatus
+
+    await bus.get(keys.intervention(RIG, "command"), InterventionState, payload=InterventionCommand(action="abort"))
+    await bus.get(keys.arm(RIG, ARM, "pendant"), SafetyStatus, payload=PendantCommand(action="idle"))
+    await bus.get(keys.arm(RIG, ARM, "command"), ArmState, payload=ArmCommand(action="recover"), timeout=60)
+    await bus.get(keys.arm(RIG, ARM, "pendant"), SafetyStatus, payload=PendantCommand(action="activate"))
+
+
 async def soak(seconds: float, out: Path) -> dict[str, Any]:
     rounds: list[dict[str, Any]] = []
     faults: list[str] = []
@@ -49,9 +59,11 @@ async def soak(seconds: float, out: Path) -> dict[str, Any]:
                     rec, dt2 = await play(bus, learned.id, "a replay")
                     dt += dt2
                     kind = "sample+learn+replay"
-            except WamrtError as err:
+            except WamrtError as err:  # record it, then the operator's recovery, and carry on
                 faults.append(f"{time.monotonic() - t0:.0f} s: {err}")
-                break
+                print(f"  fault: {err}; recovering", flush=True)
+                await recover(bus)
+                continue
             arm = states.latest()
             loop = arm.msg.loop if arm is not None and arm.msg is not None else {}
             rounds.append({"t_s": time.monotonic() - t0, "kind": kind, "seconds": dt, "knocked": rec.knocked,
