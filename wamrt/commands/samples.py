@@ -18,8 +18,7 @@ from wamrt.intervention.store import TrajectoryStore
 def _store(args: argparse.Namespace) -> TrajectoryStore:
     from wamrt.cli import _config
 
-    root = args.store or str(_config(args.config).runtime.resolved_state_dir())
-    return TrajectoryStore(root)
+    return TrajectoryStore(args.store) if args.store else TrajectoryStore.for_config(_config(args.config))
 
 
 def cmd_list(args: argparse.Namespace) -> int:

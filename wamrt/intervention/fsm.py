@@ -111,14 +111,18 @@ class InterventionFSM:
         """The measured tool position of *arm* (robot frame), from its ArmState."""
         self.arms[arm].tool = np.asarray(xyz, dtype=float)
 
+    def at_start(self) -> bool:
+        """Every measured tool is within ``approach_tolerance`` of its trajectory's first point."""
+        tol = self.config.approach_tolerance
+        return all(tr.tool is not None and np.linalg.norm(tr.tool - tr.original[0]) < tol for tr in self.arms.values())
+
     # -- the machine --------------------------------------------------------------------------------------
     def tick(self, t: float) -> dict[str, np.ndarray]:
         """Advance to *t*; the directional point per arm to send now (empty when idle or done)."""
         raised, self._raise_pending = self._raise_pending, False
         if self.phase == "approach":
             out = {a: self._capped(tr, tr.original[0]) for a, tr in self.arms.items()}
-            tol = self.config.approach_tolerance
-            if all(tr.tool is not None and np.linalg.norm(tr.tool - tr.original[0]) < tol for tr in self.arms.values()):
+            if self.at_start():
                 self._enter("execute", t)
             return self._send(out)
         if self.phase == "execute":

@@ -28,6 +28,7 @@ from wamrt.bus import Request
 from wamrt.errors import WamrtError
 from wamrt.intervention.fsm import FsmConfig, InterventionFSM
 from wamrt.intervention.store import TrajectoryStore, new_id, record_from_sample
+from wamrt.learning.reward import path_length
 from wamrt.messages import (
     ArmState,
     BottleState,
@@ -59,17 +60,9 @@ class InterventionOptions(msgspec.Struct, forbid_unknown_fields=True):
     reset_scene: bool = False  # emulator only: stand the bottles up when a run starts playing
 
 
-def path_length(points: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(np.asarray(points), axis=0), axis=1).sum()) if len(points) > 1 else 0.0
-
-
 def reward(t: Task, lengths: list[float], knocked: int) -> float:
     """Eq. 5: R = −α·D_total − B, both halved for the dual-arm task."""
     return -t.scale * (t.alpha * sum(lengths) + knocked)
-
-
-def store_root(ctx_config, option: str | None):  # type: ignore[no-untyped-def]
-    return option or str(ctx_config.runtime.resolved_state_dir())
 
 
 class InterventionNode(Node):
@@ -79,7 +72,7 @@ class InterventionNode(Node):
     async def configure(self) -> None:
         o: InterventionOptions = self.ctx.options  # type: ignore[assignment]
         self.task = task(o.task)
-        self.store = TrajectoryStore(store_root(self.ctx.config, o.store_dir))
+        self.store = TrajectoryStore.for_config(self.ctx.config, o.store_dir)
         self.fsm_config = FsmConfig(o.posture_s, o.max_speed, o.min_confidence, o.lost_timeout_s)
         self.fsm: InterventionFSM | None = None
         self.paused = False
@@ -175,8 +168,7 @@ class InterventionNode(Node):
         """Before the first point is played: the emulator stands the bottles up (only when all tools are there,
         i.e. on the tick that leaves APPROACH; checked again by the FSM itself)."""
         assert self.fsm is not None
-        tol = self.fsm.config.approach_tolerance
-        if not all(t.tool is not None and np.linalg.norm(t.tool - t.original[0]) < tol for t in self.fsm.arms.values()):
+        if not self.fsm.at_start():
             return
         replies = await self.ctx.bus.get(f"{keys.rig_prefix(self.ctx.rig)}/scene/reset", BottleState, timeout=2.0)
         got = [r.msg for r in replies if r.msg is not None]
@@ -194,7 +186,7 @@ class InterventionNode(Node):
         knocked = None
         if self._last_bottles is not None:
             knocked = sorted(set(self._last_bottles.knocked) - self._knocked_before)
-        lengths = [path_length(np.array(p)) for p in self._tool_path.values()]
+        lengths = [float(path_length(np.array(p).reshape(-1, 3))) for p in self._tool_path.values()]
         fields = dict(
             knocked=knocked, path_length=sum(lengths), parents=[self.trajectory_id] if self.trajectory_id else [],
             reward=None if knocked is None else reward(self.task, lengths, len(knocked)),
@@ -265,7 +257,7 @@ class TrajectoriesNode(Node):
     Options = StoreOptions
 
     async def configure(self) -> None:
-        self.store = TrajectoryStore(store_root(self.ctx.config, self.ctx.options.store_dir))  # type: ignore[attr-defined]
+        self.store = TrajectoryStore.for_config(self.ctx.config, self.ctx.options.store_dir)  # type: ignore[attr-defined]
 
     async def start(self) -> None:
         self.queries = self.ctx.bus.queryable(keys.trajectories(self.ctx.rig, "**"), TrajectoryRecord)

@@ -81,6 +81,11 @@ class TrajectoryStore:
             tmp.unlink(missing_ok=True)
         self.skipped: list[str] = []
 
+    @classmethod
+    def for_config(cls, config, store_dir: str | None = None) -> TrajectoryStore:  # type: ignore[no-untyped-def]
+        """The store under *store_dir*, else under the runtime's state directory of *config*."""
+        return cls(store_dir or config.runtime.resolved_state_dir())
+
     def path(self, record_id: str) -> Path:
         if not _ID.match(record_id):
             raise StoreError(f"bad trajectory id {record_id!r} (letters, digits, '-', '_', '.')")

@@ -43,7 +43,7 @@ class LearnerNode(Node):
 
     async def configure(self) -> None:
         o: LearnerOptions = self.ctx.options  # type: ignore[assignment]
-        self.store = TrajectoryStore(o.store_dir or str(self.ctx.config.runtime.resolved_state_dir()))
+        self.store = TrajectoryStore.for_config(self.ctx.config, o.store_dir)
         self.pool: concurrent.futures.ProcessPoolExecutor | None = None
         self.served = 0
 
