@@ -1,8 +1,11 @@
-"""Shared fixtures: loopback ports, config files, a daemon in its own process, a fake NOTIFY_SOCKET."""
+"""Shared fixtures: loopback ports, config files, a daemon in its own process, a fake NOTIFY_SOCKET, a small
+filesystem that can be filled up."""
 
 from __future__ import annotations
 
+import errno
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -114,10 +117,12 @@ def start_daemon(tmp_path: Path, notify_socket: NotifySocket) -> Iterator:
         command: tuple[str, ...] = ("run",),
         connect: tuple[str, ...] = (),
         zenoh: str = "",
+        port: int | None = None,
         **env: str,
     ) -> Daemon:
-        """``wamrt run`` (or another *command*, e.g. ``("emulate", ...)``) with a config on a free port."""
-        port = free_port()
+        """``wamrt run`` (or another *command*, e.g. ``("emulate", ...)``) with a config on a free port (or
+        on *port*: a daemon restarted where its peers expect it)."""
+        port = port or free_port()
         cfg = tmp_path / f"wamrt-{port}.toml"
         cfg.write_text(config_text(port, rig=rig, nodes=nodes, extra=extra, connect=connect, zenoh=zenoh))
         argv = [*command, "--config", str(cfg)]
@@ -145,3 +150,45 @@ def start_daemon(tmp_path: Path, notify_socket: NotifySocket) -> Iterator:
         if d.proc.poll() is None:
             d.proc.kill()
             d.proc.wait(10)
+
+
+class SmallFilesystem:
+    """A real tmpfs of a few hundred KiB, mounted for one test: :meth:`fill` makes every write fail with
+    ENOSPC ("No space left on device"), :meth:`free` gives the space back."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._filler = path / ".filler"
+
+    def fill(self) -> None:
+        fd = os.open(self._filler, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
+        try:
+            for size in (65536, 4096, 512, 1):  # down to the last byte
+                while True:
+                    try:
+                        os.write(fd, b"\0" * size)
+                    except OSError as err:
+                        assert err.errno == errno.ENOSPC, err
+                        break
+        finally:
+            os.close(fd)
+
+    def free(self) -> None:
+        self._filler.unlink(missing_ok=True)
+
+
+@pytest.fixture
+def small_fs(tmp_path: Path) -> Iterator[SmallFilesystem]:
+    """Skips (with the reason) where tmpfs cannot be mounted: not root, no CAP_SYS_ADMIN, no mount(8)."""
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    if shutil.which("mount") is None:
+        pytest.skip("no mount(8) here: a full disk needs a small tmpfs")
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=512k,mode=0755", "tmpfs", str(mnt)],
+                          capture_output=True, text=True)  # fmt: skip
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs for the full-disk test: {done.stderr.strip()}")
+    try:
+        yield SmallFilesystem(mnt)
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)

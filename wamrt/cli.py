@@ -187,8 +187,9 @@ def emulate_config(cfg: Config, args: argparse.Namespace) -> Config:
             options["viewer"] = True
         if getattr(args, "fifo", None):
             options["fifo_priority"] = args.fifo
-        if getattr(args, "loss", 0) or getattr(args, "corrupt", 0):
-            options |= {"inject_loss": args.loss, "inject_corrupt": args.corrupt}
+        if getattr(args, "loss", 0) or getattr(args, "corrupt", 0) or getattr(args, "delay", 0):
+            options |= {"inject_loss": args.loss, "inject_corrupt": args.corrupt, "inject_delay": args.delay,
+                        "inject_delay_s": args.delay_ms / 1e3}  # fmt: skip
         nodes.append(NodeConfig(name=f"emulator-{arm.name}", kind="emulator", backend=args.plant, options=options))
     listen = args.listen or ["tcp/127.0.0.1:7448"]
     connect = [e for e in (args.connect or tool_endpoints(cfg.zenoh)) if e not in listen]  # not itself
@@ -323,6 +324,8 @@ def build_parser() -> argparse.ArgumentParser:
     emulate.add_argument("--loss", type=float, default=0.0, metavar="P", help="fault injection: frames lost")
     emulate.add_argument("--corrupt", type=float, default=0.0, metavar="P",
                          help="fault injection: frames damaged (receivers see error frames)")
+    emulate.add_argument("--delay", type=float, default=0.0, metavar="P", help="fault injection: frames delayed")
+    emulate.add_argument("--delay-ms", type=float, default=3.0, metavar="MS", help="how late a delayed frame is")
     emulate.set_defaults(func=cmd_emulate)
 
     pendant = sub.add_parser("pendant", help="press a pendant button on an emulated arm")

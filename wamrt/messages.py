@@ -276,6 +276,8 @@ class InterventionState(Message):
     hold_reason: str = ""
     trajectory: str | None = None  # id of the trajectory being played
     sample: str | None = None  # id of the stored sample, once written
+    unsaved: int = 0  # records kept in memory because their write failed (a full disk): retried
+    store_error: str = ""  # why the last write failed
     seq: int = 0
     stamp: float = 0.0
 

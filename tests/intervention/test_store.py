@@ -9,6 +9,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -79,3 +80,32 @@ def test_kill_9_during_writes_loses_no_saved_sample_and_leaves_no_half_file(tmp_
     assert store.skipped == []  # every file on disk is a complete record
     assert set(saved) <= ids  # every save that returned is there
     assert len(ids) - len(saved) <= 1  # at most the one whose confirmation the kill cut off
+
+
+def test_a_full_disk_keeps_the_record_in_memory_and_writes_it_once_there_is_room(small_fs, caplog) -> None:
+    """ENOSPC on a real (tiny) tmpfs: save() says what failed and leaves no half file; keep() holds the record,
+    flush() writes it when space is back, release() logs a record that never could be written."""
+    store = TrajectoryStore(small_fs.path)
+    first = record_from_sample(a_sample(), source="synthetic", task="single", arm_names=["arm1"])
+    store.save(first)
+    small_fs.fill()
+    rec = record_from_sample(a_sample(), source="synthetic", task="single", arm_names=["arm1"], reward=-0.1)
+    with pytest.raises(StoreError, match=f"could not save trajectory {rec.id} in .*: No space left on device"):
+        store.save(rec)
+    assert store.keep(rec) is None
+    assert list(store.pending) == [rec.id] and "No space left on device" in (store.last_error or "")
+    assert store.load(rec.id) == rec  # the node that kept it can still use it
+    assert sorted(p.name for p in store.dir.iterdir()) == [f"{first.id}.json"]  # no half file, no temp file
+    assert store.flush() == [] and store.pending  # still full
+
+    small_fs.free()
+    assert store.flush() == [rec.id] and not store.pending and store.last_error is None
+    assert TrajectoryStore(small_fs.path).load(rec.id) == rec  # on disk, whole
+
+    small_fs.fill()
+    last = record_from_sample(a_sample(), source="synthetic", task="single", arm_names=["arm1"])
+    store.keep(last)
+    with caplog.at_level("ERROR", logger="wamrt.store"):
+        store.release()  # the node stops and the disk is still full: the record goes to the log, whole
+    logged = [r.getMessage() for r in caplog.records if last.id in r.getMessage()]
+    assert logged and logged[-1].endswith(msgspec.json.encode(last).decode())

@@ -102,3 +102,25 @@ async def test_a_worker_that_dies_mid_request_is_reported_and_the_retry_succeeds
         retry = await bus.get("wamrt/test/learner/learn", TrajectoryRecord, timeout=60,
                               payload=LearnRequest(method="HGL", id="retry"))  # fmt: skip
         assert retry and retry[0].msg is not None and retry[0].msg.method == "HGL", retry
+
+
+async def test_a_full_disk_keeps_the_learned_result_until_it_can_be_written(start_daemon, small_fs) -> None:
+    """The state directory on a real tmpfs that is full: the learner still answers (saying the result is not
+    saved yet), keeps it in memory, and writes it by itself once there is room; the daemon stays up."""
+    store_samples(small_fs.path, 3)
+    d = daemon(start_daemon, small_fs.path)
+    async with await Bus.open(tool_config(ZenohConfig(connect=[d.endpoint]))) as bus:
+        small_fs.fill()
+        replies = await bus.get("wamrt/test/learner/learn", TrajectoryRecord, timeout=60,
+                                payload=LearnRequest(method="HGL", id="full"))  # fmt: skip
+        assert len(replies) == 1 and replies[0].msg is not None, replies
+        rec = replies[0].msg
+        assert "NOT SAVED YET" in rec.note and "No space left on device" in rec.note, rec.note
+        path = TrajectoryStore(small_fs.path).path(rec.id)
+        assert not path.exists()
+        small_fs.free()
+        async with asyncio.timeout(20):
+            while not path.exists():
+                await asyncio.sleep(0.1)
+        assert TrajectoryStore(small_fs.path).load(rec.id).arms == rec.arms
+        assert d.proc.poll() is None  # the daemon is up

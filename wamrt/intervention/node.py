@@ -58,6 +58,7 @@ class InterventionOptions(msgspec.Struct, forbid_unknown_fields=True):
     arm_timeout_s: Positive = 0.5  # no ArmState for this long: the arm is gone, the run pauses
     store_dir: str | None = None  # default: the runtime's state directory
     reset_scene: bool = False  # emulator only: stand the bottles up when a run starts playing
+    retry_save_s: Annotated[float, Meta(gt=0)] = 2.0  # how often a sample whose write failed is tried again
 
 
 def reward(t: Task, lengths: list[float], knocked: int) -> float:
@@ -135,7 +136,8 @@ class InterventionNode(Node):
             phase=f.phase if f else "idle", task=self.task.name, index=f.index if f else -1, points=f.n if f else 0,
             cut=f.cut if f else None, connect=f.connect if f else None, holding=bool(f and f.holding),
             hold_reason=(f.hold_reason if f else "") or ("paused" if self.paused else ""),
-            trajectory=self.trajectory_id, sample=self.sample_id, seq=self._seq, stamp=time.time(),
+            trajectory=self.trajectory_id, sample=self.sample_id, unsaved=len(self.store.pending),
+            store_error=self.store.last_error or "", seq=self._seq, stamp=time.time(),
         )  # fmt: skip
 
     def _inputs(self, now: float) -> bool:
@@ -202,7 +204,7 @@ class InterventionNode(Node):
             src = "learned" if self.trajectory_id else "nominal"
             rec = TrajectoryRecord(id=new_id("run"), kind="run", source=src, task=self.task.name,
                                    created=time.time(), arms=arms, **fields)  # type: ignore[arg-type]  # fmt: skip
-        self.store.save(rec)
+        self.store.keep(rec)  # a failed write (a full disk) keeps it in memory; the tick retries
         self.sample_id = rec.id
         self.log.info("stored %s %s (I_cut %s, I_con %s, knocked %s, reward %s)", rec.kind, rec.id, self.fsm.cut,
                       self.fsm.connect, knocked, rec.reward)  # fmt: skip
@@ -212,8 +214,12 @@ class InterventionNode(Node):
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self.commands.serve(self._command))
             last_phase = None
+            flushed = time.monotonic()
             async for _ in self.ctx.every(1.0 / self.task.rate_hz):
                 now = time.monotonic()
+                if self.store.pending and now - flushed >= o.retry_save_s:
+                    flushed = now
+                    await asyncio.to_thread(self.store.flush)
                 ready = self._inputs(now)
                 if self.fsm is None and o.autostart and ready:
                     self.begin()
@@ -240,6 +246,8 @@ class InterventionNode(Node):
                     last_phase = st.phase
 
     async def stop(self) -> None:
+        if getattr(self, "store", None) is not None:
+            await asyncio.to_thread(self.store.release)
         for item in ("commands", "frames", "gestures", "bottles", "state_pub"):
             if getattr(self, item, None) is not None:
                 getattr(self, item).close()

@@ -6,6 +6,11 @@ power cut a record is either complete or absent, never half written, and one tha
 disk. There is no index file to corrupt: listing reads the directory. Leftover temp files of an interrupted
 write are removed when the store opens; a file that does not decode (written by hand, damaged disk) is
 reported by name and skipped, never fatal.
+
+What a node produced on its own (a corrected sample, a learned trajectory) goes through :meth:`keep`: when
+the write fails (a full disk, a read-only or vanished directory) the record stays in memory, the error is
+reported, and :meth:`flush` writes it once it can. :meth:`release` is the last try when the node stops: a
+record that still cannot be written is logged in full, so that it is not lost.
 """
 
 from __future__ import annotations
@@ -80,6 +85,8 @@ class TrajectoryStore:
         for tmp in self.dir.glob(".*.tmp"):  # an interrupted write: the record it held was never saved
             tmp.unlink(missing_ok=True)
         self.skipped: list[str] = []
+        self.pending: dict[str, TrajectoryRecord] = {}  # kept in memory: their write failed
+        self.last_error: str | None = None
 
     @classmethod
     def for_config(cls, config, store_dir: str | None = None) -> TrajectoryStore:  # type: ignore[no-untyped-def]
@@ -98,7 +105,42 @@ class TrajectoryStore:
         except OSError as err:
             raise StoreError(f"could not save trajectory {record.id} in {self.dir}: {err.strerror or err}") from err
 
+    def keep(self, record: TrajectoryRecord) -> Path | None:
+        """Save *record*, or keep it in memory when the write fails (logged, in ``pending`` and
+        ``last_error``) for :meth:`flush` to write later; never raises for an I/O error."""
+        self.pending[record.id] = record
+        self.flush()
+        return None if record.id in self.pending else self.path(record.id)
+
+    def flush(self) -> list[str]:
+        """Write the records kept in memory, oldest first; returns the ids written now."""
+        written = []
+        for rid, rec in list(self.pending.items()):
+            try:
+                self.save(rec)
+            except StoreError as err:
+                if str(err) != self.last_error:
+                    log.error("%s; kept in memory (%d unsaved), retrying", err, len(self.pending))
+                self.last_error = str(err)
+                break
+            del self.pending[rid]
+            written.append(rid)
+            if self.last_error is not None:
+                log.warning("saved %s, which had been kept in memory", rid)
+        if not self.pending:
+            self.last_error = None
+        return written
+
+    def release(self) -> None:
+        """The last :meth:`flush` (a node stopping): a record still unsaved is logged whole, as JSON."""
+        self.flush()
+        for rid, rec in self.pending.items():
+            log.error("could not save trajectory %s (%s); the record follows so that it is not lost: %s",
+                      rid, self.last_error, _encoder.encode(rec).decode())  # fmt: skip
+
     def load(self, record_id: str) -> TrajectoryRecord:
+        if record_id in self.pending:
+            return self.pending[record_id]
         path = self.path(record_id)
         try:
             return _decoder.decode(path.read_bytes())

@@ -35,6 +35,7 @@ class LearnerOptions(msgspec.Struct, forbid_unknown_fields=True):
     store_dir: str | None = None  # default: the runtime's state directory
     workers: Annotated[int, Meta(ge=1, le=16)] = 1  # concurrent requests (one process each)
     timeout_s: Annotated[float, Meta(gt=0)] = 600.0
+    retry_save_s: Annotated[float, Meta(gt=0)] = 2.0  # how often a result whose write failed is tried again
 
 
 class LearnerNode(Node):
@@ -104,19 +105,35 @@ class LearnerNode(Node):
             note=f"{msg.method}: eq. 5 reward {out['reward']:.4f} (geometric), success {out['success']}, "
                  f"{out['seconds']:.2f} s, seed {msg.seed}",
         )  # fmt: skip
-        await asyncio.to_thread(self.store.save, rec)
+        if await asyncio.to_thread(self.store.keep, rec) is None:  # a full disk: kept in memory, retried
+            rec = msgspec.structs.replace(rec, note=f"{rec.note}; NOT SAVED YET ({self.store.last_error}): "
+                                          f"kept in memory and retried every {self.ctx.options.retry_save_s:g} s")  # type: ignore[attr-defined]  # fmt: skip
         self.served += 1
         self._say(msg, "done", t0, rec.note, rec.id)
         return rec
+
+    async def _retry_saves(self) -> None:
+        async for _ in self.ctx.every(self.ctx.options.retry_save_s):  # type: ignore[attr-defined]
+            if self.store.pending:
+                await asyncio.to_thread(self.store.flush)
 
     async def run(self) -> None:
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self.any_q.serve(self._learn, concurrency=self.ctx.options.workers))  # type: ignore[attr-defined]
             tg.create_task(self.own_q.serve(self._learn, concurrency=self.ctx.options.workers))  # type: ignore[attr-defined]
+            tg.create_task(self._retry_saves())
 
     async def stop(self) -> None:
         for item in ("any_q", "own_q", "progress"):
             if getattr(self, item, None) is not None:
                 getattr(self, item).close()
         if getattr(self, "pool", None) is not None:
-            self.pool.shutdown(wait=False, cancel_futures=True)
+            # A request still running is abandoned (its requester gets no reply and may ask again): the
+            # workers are terminated, then the pool is joined, so that none of its processes or semaphores
+            # outlives the node.
+            for proc in list((getattr(self.pool, "_processes", None) or {}).values()):
+                proc.terminate()
+            await asyncio.to_thread(self.pool.shutdown, wait=True, cancel_futures=True)
+            self.pool = None
+        if getattr(self, "store", None) is not None:
+            await asyncio.to_thread(self.store.release)

@@ -139,7 +139,7 @@ async def test_dual_arm_rig_two_buses_one_process() -> None:
 
     async def body(bus: Bus) -> None:
         for h in hosts:
-            await asyncio.to_thread(start_up, ScriptedHost(h), "wam7w", 0.005)
+            await asyncio.to_thread(start_up, ScriptedHost(h), "wam7w", 0.02)
         await bus.get(keys.arm("emu", "2", "pendant"), SafetyStatus, payload=PendantCommand(action="activate"))
         modes = [await asyncio.to_thread(ScriptedHost(h).get, SM, MODE) for h in hosts]
         assert modes == [1, 2]  # each arm has its own safety module

@@ -24,7 +24,8 @@ TARGET = np.array([0.45, 0.3, 0.15])  # robot frame, task height, clear of the b
 
 
 class Driver:
-    def __init__(self, bus: Bus, states: Subscription[ArmState]) -> None:
+    def __init__(self, runtime: Runtime, bus: Bus, states: Subscription[ArmState]) -> None:
+        self.runtime = runtime
         self.bus = bus
         self.states = states
 
@@ -33,10 +34,11 @@ class Driver:
         return (await self.states.recv(timeout=5)).msg
 
     async def until(self, what, timeout: float) -> ArmState:  # type: ignore[no-untyped-def]
-        async with asyncio.timeout(timeout):
-            while not what(s := await self.state()):
-                pass
-        return s
+        async with asyncio.timeout(timeout):  # states may pause meanwhile (a node restarting)
+            while True:
+                self.states.latest()
+                if what(s := (await self.states.recv(timeout=timeout)).msg):
+                    return s
 
     async def pendant(self, action: str) -> None:
         key = keys.arm(RIG, "arm1", "pendant")
@@ -79,15 +81,16 @@ async def driver_against(emu_endpoint: str, can_port: int) -> AsyncIterator[Driv
         async with asyncio.timeout(20):
             await rt.ready.wait()
         async with await Bus.open(tool_config(cfg.zenoh)) as bus:
-            yield Driver(bus, bus.subscribe(keys.arm(RIG, "arm1", "state"), ArmState, maxsize=4))
+            yield Driver(rt, bus, bus.subscribe(keys.arm(RIG, "arm1", "state"), ArmState, maxsize=4))
     finally:
         rt.request_stop("test")
         await task
 
 
-def emulator(start_daemon, *extra: str):  # type: ignore[no-untyped-def]
-    can_port = free_port()
-    return start_daemon(command=("emulate", "--port", str(can_port), "--fifo", "70", *extra), rig=RIG), can_port
+def emulator(start_daemon, *extra: str, port: int | None = None, can_port: int | None = None):  # type: ignore[no-untyped-def]
+    can_port = can_port or free_port()
+    command = ("emulate", "--port", str(can_port), "--fifo", "70", *extra)
+    return start_daemon(command=command, rig=RIG, port=port), can_port
 
 
 @contextlib.contextmanager
@@ -142,7 +145,10 @@ async def start_up_hold_target_stream_and_estop_recovery(emu, can_port: int) -> 
         assert s.mode == "hold"
 
 
-async def test_emulator_killed_mid_loop_faults_within_100_ms(start_daemon) -> None:
+async def test_emulator_killed_faults_within_100_ms_and_the_driver_reconnects(start_daemon) -> None:
+    """SIGKILL the emulator mid-loop: the driver stops commanding within 100 ms and reports the lost link;
+    its node restarts (the runtime's policy) until the emulator is back, runs start-up again, and the arm
+    waits for Shift-activate and then holds, with nobody having touched the daemon."""
     emu, can_port = emulator(start_daemon)
     async with driver_against(emu.endpoint, can_port) as drv:
         await drv.activate()
@@ -152,11 +158,23 @@ async def test_emulator_killed_mid_loop_faults_within_100_ms(start_daemon) -> No
         s = await drv.until(lambda s: s.fault is not None, 5)
         assert s.phase == "faulted" and s.tau == [0.0] * 7, s  # stopped commanding
         assert s.fault_at is not None and s.fault_at - killed_at <= 0.1 + 0.01, (s.fault, s.fault_at - killed_at)
+        assert s.fault.startswith("CAN link lost"), s.fault
+        emu.proc.wait(5)
+
+        emulator(start_daemon, port=emu.port, can_port=can_port)  # restarted where the daemon expects it
+        s = await drv.activate()  # start-up ran again by itself; the operator's Shift-activate
+        assert s.fault is None and s.phase == "running", s
+        node = next(n for n in drv.runtime.supervisors if n.name == "wam-arm1")
+        assert node.restarts >= 1 and "CAN link lost" in (node.last_error or ""), (node.restarts, node.last_error)
+        q0 = np.array((await drv.state()).q)
+        await asyncio.sleep(1.0)
+        assert np.abs(np.array((await drv.state()).q) - q0).max() < 0.01, "holds against gravity again"
 
 
 async def test_lossy_bus_the_arm_holds_and_the_misses_are_counted(start_daemon) -> None:
-    """2 % of frames lost and 1 % damaged on the wire (fault injection in the emulator's socketcand hub)."""
-    emu, can_port = emulator(start_daemon, "--loss", "0.02", "--corrupt", "0.01")
+    """2 % of frames lost, 1 % damaged and 2 % delayed by 3 ms (more than the reply window) on the wire:
+    fault injection in the emulator's socketcand hub."""
+    emu, can_port = emulator(start_daemon, "--loss", "0.02", "--corrupt", "0.01", "--delay", "0.02", "--delay-ms", "3")
     async with driver_against(emu.endpoint, can_port) as drv:
         await drv.activate()
         await asyncio.sleep(1.0)
@@ -166,3 +184,4 @@ async def test_lossy_bus_the_arm_holds_and_the_misses_are_counted(start_daemon) 
         assert s.fault is None and s.safety == "ACTIVE", (s.fault, s.message)
         assert np.abs(np.array(s.q) - q0).max() < 0.01  # still holds against gravity
         assert s.loop["missed_cycles"] > 0  # torques skipped on the cycles that lost a reply
+        assert s.loop["late_replies"] > 0  # late replies were discarded, not taken for the next cycle's

@@ -19,7 +19,9 @@ finds the bus busy is delivered at its transmit-complete time.
 from __future__ import annotations
 
 import asyncio
+import heapq
 import logging
+import random
 import threading
 import time
 from collections import deque
@@ -73,37 +75,80 @@ class Attachment:
 
 
 class FaultInjection:
-    """Frames lost or damaged on the wire at set rates (seeded), for fault-injection tests and soaks.
+    """Frames lost, damaged or delayed on the wire at set rates (seeded), for fault-injection tests and soaks.
 
     A damaged frame fails its CRC on a real bus: every receiver sees an error frame instead (python-can's
-    ``is_error_frame``), never wrong data. Only frames whose ID matches ``ids`` (default: all) are affected.
+    ``is_error_frame``), never wrong data. A delayed frame arrives *delay_s* late (as after retransmissions
+    or a long arbitration), so frames sent after it can overtake it. Only frames whose ID matches ``ids``
+    (default: all) are affected.
     """
 
-    def __init__(self, loss: float = 0.0, corrupt: float = 0.0, seed: int = 0, ids: set[int] | None = None) -> None:
-        import random
-
-        if not (0.0 <= loss <= 1.0 and 0.0 <= corrupt <= 1.0):
-            raise ValueError(f"fault rates must be in [0, 1], not loss={loss}, corrupt={corrupt}")
-        self.loss, self.corrupt, self.ids = loss, corrupt, ids
+    def __init__(
+        self,
+        loss: float = 0.0,
+        corrupt: float = 0.0,
+        seed: int = 0,
+        ids: set[int] | None = None,
+        *,
+        delay: float = 0.0,
+        delay_s: float = 0.003,
+    ) -> None:
+        if not all(0.0 <= r <= 1.0 for r in (loss, corrupt, delay)) or loss + corrupt + delay > 1.0:
+            raise ValueError(f"fault rates must be in [0, 1] and sum to at most 1, not loss={loss}, "
+                             f"corrupt={corrupt}, delay={delay}")  # fmt: skip
+        if delay_s < 0:
+            raise ValueError(f"a delay must not be negative, not {delay_s} s")
+        self.loss, self.corrupt, self.delay, self.delay_s, self.ids = loss, corrupt, delay, delay_s, ids
         self._rng = random.Random(seed)
         self._lock = threading.Lock()
         self.lost = 0
         self.corrupted = 0
+        self.delayed = 0
 
-    def apply(self, msg: can.Message) -> can.Message | None:
-        """*msg* as it arrives: None (lost), an error frame (damaged), or itself."""
+    def apply(self, msg: can.Message) -> tuple[can.Message | None, float]:
+        """*msg* as it arrives and how late [s]: (None, 0) lost, (an error frame, 0) damaged, (msg, delay_s)
+        delayed, else (msg, 0)."""
         if self.ids is not None and msg.arbitration_id not in self.ids:
-            return msg
+            return msg, 0.0
         with self._lock:
             r = self._rng.random()
             if r < self.loss:
                 self.lost += 1
-                return None
+                return None, 0.0
             if r < self.loss + self.corrupt:
                 self.corrupted += 1
                 return can.Message(arbitration_id=msg.arbitration_id, is_error_frame=True, dlc=0,
-                                   is_extended_id=msg.is_extended_id)  # fmt: skip
-        return msg
+                                   is_extended_id=msg.is_extended_id), 0.0  # fmt: skip
+            if r < self.loss + self.corrupt + self.delay:
+                self.delayed += 1
+                return msg, self.delay_s
+        return msg, 0.0
+
+
+class DelayLine:
+    """Delivers frames later, from a thread of its own, in the order of their due times."""
+
+    def __init__(self, deliver: Callable[[can.Message, object], None], name: str) -> None:
+        self._deliver = deliver
+        self._heap: list[tuple[float, int, can.Message, object]] = []
+        self._cond = threading.Condition()
+        self._count = 0
+        self._thread = threading.Thread(target=self._run, name=f"can-delay-{name}", daemon=True)
+        self._thread.start()
+
+    def put(self, msg: can.Message, origin: object, delay: float) -> None:
+        with self._cond:
+            self._count += 1
+            heapq.heappush(self._heap, (time.monotonic() + delay, self._count, msg, origin))
+            self._cond.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._heap or self._heap[0][0] > time.monotonic():
+                    self._cond.wait(None if not self._heap else self._heap[0][0] - time.monotonic())
+                _, _, msg, origin = heapq.heappop(self._heap)
+            self._deliver(msg, origin)
 
 
 class CanHub:
@@ -143,6 +188,7 @@ class CanHub:
         self._timer: asyncio.TimerHandle | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._loop_thread: int | None = None
+        self._delay_line: DelayLine | None = None  # started by the first delayed frame
 
     # --- participants -------------------------------------------------------------------------------
 
@@ -213,11 +259,18 @@ class CanHub:
         fresh message per frame)."""
         bits = frame_bits(msg, worst_case=self.worst_case_stuffing)
         if self.faults is not None:
-            injected = self.faults.apply(msg)
+            injected, late = self.faults.apply(msg)
             if injected is None:
                 self._load.record_drop()
                 return True  # lost on the wire: the sender cannot tell
             msg = injected
+            if late > 0:
+                if self._delay_line is None:
+                    with self._lock:
+                        if self._delay_line is None:
+                            self._delay_line = DelayLine(self._deliver_late, self.name)
+                self._delay_line.put(msg, origin, late)
+                return True
         if self.limit and (self._loop is not None or self._bind_running_loop()):
             with self._lock:
                 now = self._clock()
@@ -247,6 +300,9 @@ class CanHub:
             self._log.warning(f"noloop:{self.name}", f"CAN hub {self.name}: no event loop, bit-budget limiter inactive")
             return False
         return True
+
+    def _deliver_late(self, msg: can.Message, origin: object | None) -> None:
+        self._deliver(msg, origin, frame_bits(msg, worst_case=self.worst_case_stuffing))
 
     def _deliver(self, msg: can.Message, origin: object | None, bits: int) -> None:
         msg.timestamp = time.time()

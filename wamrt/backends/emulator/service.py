@@ -62,9 +62,11 @@ class EmulatorOptions(msgspec.Struct, forbid_unknown_fields=True):
     # SCHED_FIFO for the clock (physics) and socketcand threads, where permitted: a starved emulator would
     # answer late and time out its own host (runtime.md §7: FIFO on every latency-critical thread or none)
     fifo_priority: Annotated[int, Meta(ge=1, le=99)] | None = None
-    # Fault injection on the bus (tests, soaks): frames lost / damaged (error frames) at these rates, seeded.
+    # Fault injection on the bus (tests, soaks): frames lost / damaged (error frames) / late at these rates, seeded.
     inject_loss: Annotated[float, Meta(ge=0, le=1)] = 0.0
     inject_corrupt: Annotated[float, Meta(ge=0, le=1)] = 0.0
+    inject_delay: Annotated[float, Meta(ge=0, le=1)] = 0.0  # frames delivered late ...
+    inject_delay_s: Annotated[float, Meta(ge=0, le=1)] = 0.003  # ... by this much
     inject_seed: int = 0
 
 
@@ -123,8 +125,9 @@ class EmulatorNode(Node):
 
     async def configure(self) -> None:
         o: EmulatorOptions = self.ctx.options  # type: ignore[assignment]
-        faults = (FaultInjection(o.inject_loss, o.inject_corrupt, o.inject_seed)
-                  if o.inject_loss or o.inject_corrupt else None)  # fmt: skip
+        faults = (FaultInjection(o.inject_loss, o.inject_corrupt, o.inject_seed, delay=o.inject_delay,
+                                 delay_s=o.inject_delay_s)
+                  if o.inject_loss or o.inject_corrupt or o.inject_delay else None)  # fmt: skip
         self.hub = CanHub(o.channel, limit=o.bus_limit, faults=faults)
         self.scene: MujocoScene | None = None
         self.arm = EmulatedArm(

@@ -48,6 +48,7 @@ class LoopStats:
     cycles: int = 0
     overruns: int = 0
     missed_cycles: int = 0  # cycles without every reply (torques skipped)
+    late_replies: int = 0  # position replies that came after their cycle's deadline (discarded)
     periods: deque[float] = field(default_factory=lambda: deque(maxlen=5000))
     latencies: deque[float] = field(default_factory=lambda: deque(maxlen=5000))  # GET P → last reply
     cpu_s: float = 0.0
@@ -61,6 +62,7 @@ class LoopStats:
             "cycles": self.cycles,
             "overruns": self.overruns,
             "missed_cycles": self.missed_cycles,
+            "late_replies": self.late_replies,
             "period_p50_ms": pct(self.periods, 50) * 1e3,
             "period_p99_ms": pct(self.periods, 99) * 1e3,
             "period_max_ms": (max(self.periods) if self.periods else 0.0) * 1e3,
@@ -122,6 +124,7 @@ class ControlLoop:
         self.stats = LoopStats(nominal=period)
         self.safety = SafetyMode.IDLE
         self.fault: str | None = None
+        self.link_lost = False  # the fault is the CAN link itself: nothing answers, or the socket failed
         self.fault_at: float | None = None  # wall-clock time (time.time()) of the fault
         self._n = info.dof
         self._ids = {pb.position_id(i) for i in range(1, self._n + 1)}
@@ -134,6 +137,7 @@ class ControlLoop:
         self._t_prev: float | None = None
         self._qd = np.zeros(self._n)
         self._bad = 0
+        self._seen_at_good = 0  # pb.frames_seen at the last good cycle
         self._last_start: float | None = None
         self._stall_reported = -1e9
         self._stop = threading.Event()
@@ -162,7 +166,7 @@ class ControlLoop:
         deadline = time.monotonic()
         cpu0, wall0 = time.thread_time(), time.monotonic()
         try:
-            while not self._stop.is_set():
+            while not self._stop.is_set() and not self.link_lost:  # a dead link: the node reconnects
                 start = time.monotonic()
                 if self._last_start is not None:
                     self.stats.periods.append(start - self._last_start)
@@ -181,8 +185,12 @@ class ControlLoop:
                     while time.monotonic() < deadline:
                         pass
         except Exception as err:  # a bug or a dead bus must not leave the arm commanded
-            self._fault(f"control loop stopped: {type(err).__name__}: {err}")
-            log.exception("control loop failed")
+            if self.pb.link_error is not None:
+                self.link_lost = True
+                self._fault(f"CAN link lost: {self.pb.link_error}")
+            else:
+                self._fault(f"control loop stopped: {type(err).__name__}: {err}")
+                log.exception("control loop failed")
         finally:
             self.stats.cpu_s = time.thread_time() - cpu0
             self.stats.wall_s = time.monotonic() - wall0
@@ -211,6 +219,7 @@ class ControlLoop:
         q, got_all, latency = self._positions(reply_deadline)
         if got_all:
             self._bad = 0
+            self._seen_at_good = self.pb.frames_seen
             # The time between the samples, not the nominal period: a late cycle must not read as speed.
             dt = self.period if self._t_prev is None else max(now - self._t_prev, 1e-4)
             if self._q_prev is None or dt > 0.05:
@@ -229,7 +238,12 @@ class ControlLoop:
             self.stats.missed_cycles += 1
             self._bad += 1
             if self._bad == self.max_bad_cycles and self.fault is None:
-                self._fault(f"{self._bad} consecutive cycles without every position reply")
+                if self.pb.link_error is not None or self.pb.frames_seen == self._seen_at_good:
+                    self.link_lost = True
+                    why = self.pb.link_error or "no frame from any node"
+                    self._fault(f"CAN link lost: {why} for {self._bad} cycles")
+                else:
+                    self._fault(f"{self._bad} consecutive cycles without every position reply")
         self._poll_safety()
         self.stats.cycles += 1
         return got_all
@@ -238,7 +252,9 @@ class ControlLoop:
         while self.pb.pump(0.0):  # a reply that came after last cycle's deadline must not pass for this one
             pass
         for i in self._ids:
-            self.pb.buffers[i].clear()
+            buf = self.pb.buffers[i]
+            self.stats.late_replies += len(buf)
+            buf.clear()
         sent = time.monotonic()
         self.pb.request_positions(self.info.p_id)
         got = self.pb.read_until(self._ids, reply_deadline)

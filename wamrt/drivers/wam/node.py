@@ -5,6 +5,8 @@ real arm), runs libbarrett's start-up in a worker thread (operator messages go t
 ``wamrt/{rig}/arm/{arm}/safety``), then the 500 Hz control loop in its own thread. It publishes
 ``…/arm/{arm}/state`` (decimated), follows directional points on ``…/target`` (taken on zenoh's thread,
 no asyncio hop) and answers commands on ``…/command`` (hold, move, home, recover after an E-stop).
+A lost CAN link (nothing answers, or the socket failed) fails the node, so that the runtime's restart
+policy reopens the bus and runs start-up again; the arm then waits for Shift-activate, as after power-up.
 Two arms are two nodes on two buses.
 """
 
@@ -155,6 +157,12 @@ class WamNode(Node):
             await self._start_up()
             async for _ in self.ctx.every(1.0 / o.state_rate_hz):
                 self.state_pub.put(self.state())
+                if self.loop is not None and self.loop.link_lost:
+                    # The arm is already unpowered (zero torques, the module asked to idle). Failing the
+                    # node lets its restart policy reopen the bus and run start-up again (back-off between
+                    # tries); the arm then waits for Shift-activate, as after power-up.
+                    self.state_pub.put(self.state())
+                    raise WamrtError(f"{self.loop.fault}; reconnecting (the node restarts)")
                 if self.loop is not None and not self.loop.running and self.loop.fault is None:
                     raise WamrtError("the control loop thread ended")
 

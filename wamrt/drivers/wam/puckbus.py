@@ -58,8 +58,10 @@ class PuckBus:
             lambda: collections.deque(maxlen=64)
         )
         self.received = 0
+        self.frames_seen = 0
         self.sent = 0
         self.send_errors = 0
+        self.link_error: str | None = None  # why the link itself failed (a closed socket, a dead interface)
 
     # -- raw frames ------------------------------------------------------------------------------
     def send(self, can_id: int, data: bytes) -> bool:
@@ -68,6 +70,10 @@ class PuckBus:
         except can.CanError:
             self.send_errors += 1
             return False
+        except OSError as err:  # e.g. BrokenPipeError: the socketcand server went away
+            self.send_errors += 1
+            self.link_error = f"CAN send failed: {type(err).__name__}: {err}"
+            return False
         self.sent += 1
         return True
 
@@ -75,10 +81,13 @@ class PuckBus:
         """Receive one frame (waiting at most *timeout* s) into its buffer; False when none came."""
         try:
             msg = self.bus.recv(timeout)
-        except can.CanError as err:
-            raise PuckError(f"{self.name}: CAN receive failed: {err}") from err
+        except (can.CanError, OSError) as err:
+            cause = err.__cause__ or err  # python-can's text of a socket error carries its whole traceback
+            self.link_error = f"CAN receive failed: {type(cause).__name__}: {cause}"
+            raise PuckError(f"{self.name}: {self.link_error}") from err
         if msg is None:
             return False
+        self.frames_seen += 1  # any frame at all: the link is alive
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.arbitration_id == SM_BROADCAST:
             return True
         self.received += 1
