@@ -22,7 +22,7 @@ import zenoh
 
 from wamrt.errors import WamrtError
 from wamrt.logs import RateLimitedLog
-from wamrt.messages import Message, SubscriptionStats, encoding_of, message_type, parse_encoding
+from wamrt.messages import Message, QueryableStats, SubscriptionStats, encoding_of, message_type, parse_encoding
 from wamrt.session import open_session
 
 log = logging.getLogger("wamrt.bus")
@@ -454,6 +454,10 @@ class Bus:
             subs = [s.stats() for s in self._subs]
         return subs + [h.stats() for h in self._closables if isinstance(h, Handler)]
 
+    def queryable_stats(self) -> list[QueryableStats]:
+        return [QueryableStats(key=q.key, served=q.served, failed=q.failed, rejected=q.rejected)
+                for q in list(self._closables) if isinstance(q, Queryable)]  # fmt: skip
+
     # -- query -------------------------------------------------------------------------------------
     def queryable(
         self, key: str, request: type[M] | types.UnionType | None = None, *, maxsize: int = 64, complete: bool = False
@@ -469,12 +473,15 @@ class Bus:
         selector: str,
         reply: type[M] | types.UnionType | None = None,
         *,
-        payload: Message | None = None,
+        payload: Message | bytes | None = None,
         timeout: float = 2.0,
         target: Literal["default", "all", "all_complete", "best"] = "default",
+        consolidate: bool = True,
     ) -> list[Reply[M]]:
         """Query *selector* and await every reply (or the timeout); never blocks the loop. ``target="best"``
-        asks one complete queryable (the nearest) instead of every matching one."""
+        asks one complete queryable (the nearest) instead of every matching one. ``consolidate=False`` keeps
+        every reply, also several on one key (each process's ``system/status``). A *payload* of bytes goes as
+        it is, without an encoding (diagnostics, fault-injection tests)."""
         decoder = _Decoder(reply)
         replies: list[Reply[M]] = []
         done = self.loop.create_future()
@@ -499,7 +506,11 @@ class Bus:
         targets = {"default": zenoh.QueryTarget.DEFAULT, "all": zenoh.QueryTarget.ALL,
                    "all_complete": zenoh.QueryTarget.ALL_COMPLETE, "best": zenoh.QueryTarget.BEST_MATCHING}  # fmt: skip
         kwargs: dict[str, Any] = {"timeout": timeout, "target": targets[target]}
-        if payload is not None:
+        if not consolidate:
+            kwargs["consolidation"] = zenoh.ConsolidationMode.NONE
+        if isinstance(payload, bytes):
+            kwargs["payload"] = payload
+        elif payload is not None:
             kwargs["payload"] = _encoder.encode(payload)
             kwargs["encoding"] = zenoh.Encoding(encoding_of(type(payload)))
         self.session.get(selector, zenoh.handlers.Callback(on_reply, on_done), **kwargs)

@@ -95,6 +95,15 @@ class SubscriptionStats(Message):
     undecodable: int = 0
 
 
+class QueryableStats(Message):
+    """Counters of one queryable of a process's bus."""
+
+    key: str
+    served: int = 0
+    failed: int = 0  # the handler raised: an error reply said why
+    rejected: int = 0  # an undecodable request (an error reply named the key) or the queue was full
+
+
 class SystemStatus(Message):
     """What one wamrt process is running, published on ``wamrt/{rig}/system/status``."""
 
@@ -106,6 +115,7 @@ class SystemStatus(Message):
     nodes: list[NodeState] = []
     published: int = 0
     subscriptions: list[SubscriptionStats] = []
+    queryables: list[QueryableStats] = []
     stamp: float = 0.0
 
 

@@ -43,6 +43,7 @@ class SystemNode(Node):
             nodes=self.ctx.node_states(),
             published=bus.published,
             subscriptions=bus.stats(),
+            queryables=bus.queryable_stats(),
             stamp=time.time(),
         )
 

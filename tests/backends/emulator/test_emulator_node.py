@@ -103,11 +103,12 @@ def _args(**kw: object) -> argparse.Namespace:
 def test_emulate_config_builds_one_node_per_arm() -> None:
     cfg = Config(arms=[ArmConfig(name="left"), ArmConfig(name="right", model="wam4")])
     out = emulate_config(cfg, _args(port=30000))
-    assert [(n.name, n.options["port"], n.options["model"]) for n in out.nodes] == [
+    assert out.nodes[0].kind == "system"  # the emulator shows up in `wamrt status`
+    assert [(n.name, n.options["port"], n.options["model"]) for n in out.nodes[1:]] == [
         ("emulator-left", 30000, "wam7w"), ("emulator-right", 30001, "wam4")]  # fmt: skip
     assert out.zenoh.listen == ["tcp/127.0.0.1:7448"] and out.zenoh.connect == ["tcp/127.0.0.1:7447"]
     out = emulate_config(Config(), _args(arm=["a:wam7g"]))
-    assert out.nodes[0].options["model"] == "wam7g" and out.nodes[0].options["arm"] == "a"
+    assert out.nodes[1].options["model"] == "wam7g" and out.nodes[1].options["arm"] == "a"
 
 
 def test_emulate_config_refuses_what_cannot_work() -> None:
