@@ -195,28 +195,34 @@ def decode_16zt(payload: bytes, count: int | None = None) -> np.ndarray:
 
 
 def _encode_stream(values: np.ndarray, what: str = "16z cannot encode value") -> np.ndarray:
-    """The 16z byte stream after the first value of *values* (uint16, 1-D) as uint8."""
+    """The 16z byte stream after the first value of *values* (uint16, 1-D) as uint8.
+
+    Vectorised in int32 over the deltas: which deltas pair into a nibble byte, which one is carried into the
+    lead byte of the large delta that follows, which one pads the end; then the pairs of unchanged values
+    folded into run bytes, and one scatter into the output.
+    """
     n = len(values)
     if n < 2:
         return np.zeros(0, dtype=np.uint8)
-    v = values.astype(np.int64)
+    v = values.astype(np.int32)
     cur = v[1:]
-    d = ((v[:-1] - cur + 32768) & 0xFFFF) - 32768  # previous − current, wrapped to int16 like the C encoder
+    d = (v[:-1] - cur).astype(np.int16).astype(np.int32)  # previous − current, wrapped to int16 (C cast)
     k = len(d)
-    idx = np.arange(k)
-    small = np.abs(d) <= 6
     nib = d + 6
-    last_large = np.maximum.accumulate(np.where(small, -1, idx))
-    p = idx - last_large - 1  # position within the run of small deltas
-    next_large = np.ones(k, dtype=bool)
-    next_large[:-1] = ~small[1:]
-    even = (p & 1) == 0
-    pair = small & ~even
-    pending = small & even & next_large  # unpaired last nibble of a run
-    pad = pending & (idx == k - 1)
-    carried = pending & ~pad  # becomes the high nibble of the following large delta's lead byte (low nibble 0xF)
+    small = nib.view(np.uint32) <= 12  # |d| <= 6
     large = ~small
-    near = np.abs(d) <= 63
+    idx = np.arange(k, dtype=np.int32)
+    last_large = np.maximum.accumulate(np.where(small, np.int32(-1), idx))
+    odd = ((idx - last_large) & 1) == 0  # position within the run of small deltas is odd
+    pair = small & odd
+    next_large = np.empty(k, dtype=bool)
+    next_large[:-1] = large[1:]
+    next_large[-1] = True
+    pending = small & ~odd & next_large  # unpaired last nibble of a run
+    pad_last = bool(pending[-1])
+    carried = pending.copy()
+    carried[-1] = False  # the last one is padded instead
+    near = (d + 63).view(np.uint32) <= 126  # |d| <= 63: a 2-byte large delta, else 3 bytes (absolute)
     bad = large & ~near & (cur >= 32768)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
@@ -224,42 +230,50 @@ def _encode_stream(values: np.ndarray, what: str = "16z cannot encode value") ->
             f"{what} {int(cur[i])} at position {i + 1}: it jumps by more than 63 from "
             f"{int(v[i])} and absolute values must be < 32768"
         )
-
-    prev_nib = np.zeros(k, dtype=np.int64)
+    emit = pair | large
+    if pad_last:
+        emit[-1] = True
+    prev_nib = np.empty(k, dtype=np.int32)
+    prev_nib[0] = 0
     prev_nib[1:] = nib[:-1]
     carried_before = np.zeros(k, dtype=bool)
     carried_before[1:] = carried[:-1]
-    emit = pair | pad | large
+    full_byte = (prev_nib << 4) | nib  # a pair (where pair)
+    full_byte = np.where(large, np.where(carried_before, (prev_nib << 4) | 0x0F, 0xFF), full_byte)
     e = np.flatnonzero(emit)
-    byte = np.where(pair[e], (prev_nib[e] << 4) | nib[e], 0)
-    byte = np.where(pad[e], (nib[e] << 4) | 0x0D, byte)
-    byte = np.where(large[e], np.where(carried_before[e], (prev_nib[e] << 4) | 0x0F, 0xFF), byte)
-    lengths = np.where(large[e], np.where(near[e], 2, 3), 1)
-
-    zero = pair[e] & (byte == 0x66)  # a pair of unchanged values: goes into a run byte
+    byte = full_byte[e]
+    lg = large[e]
+    ne_last = int(nib[-1])
+    if pad_last:
+        byte[-1] = (ne_last << 4) | 0x0D
+    nr = near[e]
+    lengths = np.where(lg, np.where(nr, 2, 3), 1).astype(np.int32)
+    pr = ~lg
+    if pad_last:
+        pr[-1] = False
+    zero = pr & (byte == 0x66)  # a pair of unchanged values: goes into a run byte
     tail = np.zeros(len(e), dtype=bool)
     if zero.any():  # runs of k pairs: 0xEF per 15 pairs, then 0xE0 + (k mod 15)
-        j = np.arange(len(e))
+        j = np.arange(len(e), dtype=np.int32)
         run_start = zero.copy()
         run_start[1:] &= ~zero[:-1]
-        k_in_run = j - np.maximum.accumulate(np.where(run_start, j, 0))
+        k_in_run = j - np.maximum.accumulate(np.where(run_start, j, np.int32(0)))
         run_end = zero.copy()
         run_end[:-1] &= ~zero[1:]
         full = zero & (k_in_run % 15 == 14)
         tail = zero & run_end & ~full
         byte = np.where(full, 0xEF, np.where(tail, 0xE0 + (k_in_run + 1) % 15, byte))
-        lengths = np.where(zero & ~full & ~tail, 0, lengths)
-
-    offsets = np.cumsum(lengths) - lengths
-    out = np.empty(int(lengths.sum()), dtype=np.uint8)
+        lengths[zero & ~full & ~tail] = 0
+    ends = np.cumsum(lengths)
+    offsets = ends - lengths
+    out = np.empty(int(ends[-1]) if len(ends) else 0, dtype=np.uint8)
     keep = lengths > 0
     out[offsets[keep]] = byte[keep]
-    lg = large[e]
-    at, dl, cl = offsets[lg], d[e[lg]], cur[e[lg]]
-    nr = near[e[lg]]
-    out[at + 1] = np.where(nr, dl + 192, cl >> 8)
-    out[at[~nr] + 2] = cl[~nr] & 0xFF
-    if len(e) >= 2 and pad[-1] and nib[-1] == 6 and tail[-2]:
+    at, el = offsets[lg], e[lg]
+    dl, cl, nrl = d[el], cur[el], nr[lg]
+    out[at + 1] = np.where(nrl, dl + 192, cl >> 8)
+    out[at[~nrl] + 2] = cl[~nrl] & 0xFF
+    if len(e) >= 2 and pad_last and ne_last == 6 and tail[-2]:
         # OpenNI writes a final padding byte before the last run byte; that order decodes the same only
         # when the padded nibble is "unchanged" (6), so follow it exactly then and write correct order else.
         out[-2], out[-1] = out[-1], out[-2]
@@ -291,7 +305,9 @@ def encode_16zt(values: np.ndarray) -> bytes:
     i.e. a frame of at most 32768 distinct values (depth in mm has at most ``xnDeviceMaxDepth`` + 1).
     """
     flat = _flat_u16(values)
-    table, indices = np.unique(flat, return_inverse=True)
+    present = np.bincount(flat, minlength=0x10000) > 0  # the distinct values in O(n), no sort
+    table = np.flatnonzero(present)
+    indices = (np.cumsum(present, dtype=np.int32) - 1)[flat]  # value → its place in the table
     if len(table) > 0xFFFF:
         raise OniError(f"16zT cannot encode a frame with {len(table)} distinct values (at most 65535)")
     indices = indices.astype(np.uint16)
