@@ -259,8 +259,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from wamrt.demo import run_demo
 
     setup_logging("warning", verbose=args.verbose)
-    return asyncio.run(run_demo(trials=args.trials, hgal=args.hgal, skeleton=args.skeleton, out_dir=args.out,
-                                seed=args.seed, dual=args.dual))  # fmt: skip
+    try:
+        return asyncio.run(run_demo(trials=args.trials, hgal=args.hgal, skeleton=args.skeleton, out_dir=args.out,
+                                    seed=args.seed, dual=args.dual))  # fmt: skip
+    except asyncio.CancelledError:  # SIGINT / SIGTERM: the processes are stopped, the store is whole
+        print("wamrt demo: interrupted; the emulator and the driver are stopped", file=sys.stderr)
+        return 130
 
 
 # -- parser ----------------------------------------------------------------------------------------

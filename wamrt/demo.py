@@ -126,6 +126,12 @@ async def host(cfg: Config) -> AsyncIterator[Bus]:
     task = asyncio.create_task(rt.run())
     try:
         await asyncio.wait_for(rt.ready.wait(), 30)
+        # Ctrl-C / SIGTERM cancel the demo itself (the runtime's own handlers would stop only the nodes):
+        # every context on the way out then stops its part, down to the child processes.
+        loop, me = asyncio.get_running_loop(), asyncio.current_task()
+        assert me is not None
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, me.cancel)
         async with await Bus.open(tool_config(cfg.zenoh), "the demo's monitor session") as bus:
             yield bus
     finally:

@@ -49,7 +49,8 @@ async def soak(seconds: float, out: Path) -> dict[str, Any]:
         await play(bus, None, "the first (watched) run")
         samples: list[str] = []
         states = bus.subscribe(keys.arm(RIG, ARM, "state"), ArmState, maxsize=2)
-        while time.monotonic() - t0 < seconds:
+        interrupted = False
+        while time.monotonic() - t0 < seconds and not interrupted:
             kind = "sample"
             try:
                 rec, dt = await play(bus, None, f"round {len(rounds) + 1}")
@@ -59,6 +60,11 @@ async def soak(seconds: float, out: Path) -> dict[str, Any]:
                     rec, dt2 = await play(bus, learned.id, "a replay")
                     dt += dt2
                     kind = "sample+learn+replay"
+            except asyncio.CancelledError:  # SIGINT / SIGTERM: stop here and report what was measured
+                asyncio.current_task().uncancel()  # type: ignore[union-attr]
+                interrupted = True
+                print("  interrupted: writing what was measured", flush=True)
+                continue
             except WamrtError as err:  # record it, then the operator's recovery, and carry on
                 faults.append(f"{time.monotonic() - t0:.0f} s: {err}")
                 print(f"  fault: {err}; recovering", flush=True)
@@ -75,7 +81,8 @@ async def soak(seconds: float, out: Path) -> dict[str, Any]:
     q = max(1, len(rounds) // 4)
     growth = {k: sum(r["rss_mib"][k] for r in rounds[-q:]) / q - sum(r["rss_mib"][k] for r in rounds[:q]) / q
               for k in (rounds[0]["rss_mib"] if rounds else {})}  # fmt: skip
-    return {"benchmark": "soak", "seconds": time.monotonic() - t0, "rounds": rounds, "faults": faults,
+    return {"benchmark": "soak", "seconds": time.monotonic() - t0, "interrupted": interrupted, "rounds": rounds,
+            "faults": faults,
             "rss_growth_mib": growth, "knocked_rounds": sum(1 for r in rounds if r["knocked"])}  # fmt: skip
 
 

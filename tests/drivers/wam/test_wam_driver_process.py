@@ -147,8 +147,8 @@ async def start_up_hold_target_stream_and_estop_recovery(emu, can_port: int) -> 
 
 async def test_emulator_killed_faults_within_100_ms_and_the_driver_reconnects(start_daemon) -> None:
     """SIGKILL the emulator mid-loop: the driver stops commanding within 100 ms and reports the lost link;
-    its node restarts (the runtime's policy) until the emulator is back, runs start-up again, and the arm
-    waits for Shift-activate and then holds, with nobody having touched the daemon."""
+    the node tries to reconnect (saying so on its state) until the emulator is back, runs start-up again,
+    and the arm waits for Shift-activate and then holds, with nobody having touched the daemon."""
     emu, can_port = emulator(start_daemon)
     async with driver_against(emu.endpoint, can_port) as drv:
         await drv.activate()
@@ -160,12 +160,14 @@ async def test_emulator_killed_faults_within_100_ms_and_the_driver_reconnects(st
         assert s.fault_at is not None and s.fault_at - killed_at <= 0.1 + 0.01, (s.fault, s.fault_at - killed_at)
         assert s.fault.startswith("CAN link lost"), s.fault
         emu.proc.wait(5)
+        s = await drv.until(lambda s: "waiting for the arm" in s.message, 10)
+        assert s.phase == "reconnecting" and s.fault.startswith("CAN link lost"), s
 
         emulator(start_daemon, port=emu.port, can_port=can_port)  # restarted where the daemon expects it
         s = await drv.activate()  # start-up ran again by itself; the operator's Shift-activate
         assert s.fault is None and s.phase == "running", s
         node = next(n for n in drv.runtime.supervisors if n.name == "wam-arm1")
-        assert node.restarts >= 1 and "CAN link lost" in (node.last_error or ""), (node.restarts, node.last_error)
+        assert node.restarts == 0 and node.phase == "running", (node.restarts, node.last_error)  # no node failed
         q0 = np.array((await drv.state()).q)
         await asyncio.sleep(1.0)
         assert np.abs(np.array((await drv.state()).q) - q0).max() < 0.01, "holds against gravity again"

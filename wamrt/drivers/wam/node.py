@@ -5,17 +5,21 @@ real arm), runs libbarrett's start-up in a worker thread (operator messages go t
 ``wamrt/{rig}/arm/{arm}/safety``), then the 500 Hz control loop in its own thread. It publishes
 ``…/arm/{arm}/state`` (decimated), follows directional points on ``…/target`` (taken on zenoh's thread,
 no asyncio hop) and answers commands on ``…/command`` (hold, move, home, recover after an E-stop).
-A lost CAN link (nothing answers, or the socket failed) fails the node, so that the runtime's restart
-policy reopens the bus and runs start-up again; the arm then waits for Shift-activate, as after power-up.
+Until the arm answers (not powered yet, no emulator) and after a lost CAN link (nothing answers, or the
+socket failed: the loop has stopped commanding within 100 ms), the node reopens the bus and runs start-up
+again with back-off (0.5 s doubling to 5 s), saying why on ``…/state`` and ``…/safety``; the daemon stays
+up, and the arm then waits for Shift-activate, as after power-up.
 Two arms are two nodes on two buses.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 from typing import Annotated, Any
 
+import can
 import msgspec
 import numpy as np
 from msgspec import Meta
@@ -31,6 +35,7 @@ from wamrt.drivers.wam.puckbus import PuckBus
 from wamrt.drivers.wam.startup import StartupConfig, start_up
 from wamrt.drivers.wam_params import SHOULDER_HEIGHT
 from wamrt.errors import WamrtError
+from wamrt.logs import RateLimitedLog
 from wamrt.messages import ArmCommand, ArmState, DirectionalPoint, SafetyStatus
 from wamrt.node import Node
 
@@ -46,6 +51,8 @@ class WamOptions(msgspec.Struct, forbid_unknown_fields=True):
     fifo_priority: Annotated[int, Meta(ge=1, le=99)] | None = None
     wake_settle_s: Annotated[float, Meta(ge=0)] = 1.0
     idle_timeout_s: Annotated[float, Meta(gt=0)] = 300.0
+    retry_min_s: Annotated[float, Meta(gt=0)] = 0.5  # back-off between start-up tries while the arm does not
+    retry_max_s: Annotated[float, Meta(gt=0)] = 5.0  # answer (not powered, link lost): doubling up to this
 
 
 class WamNode(Node):
@@ -60,12 +67,15 @@ class WamNode(Node):
         return msgspec.convert(o.can, CanConfig)
 
     async def configure(self) -> None:
-        self.bus = await asyncio.to_thread(open_bus, self._can())
-        self.pb = PuckBus(self.bus, self.ctx.options.arm)  # type: ignore[attr-defined]
+        self.bus: can.BusABC | None = None  # opened (and reopened after a lost link) by _connect
+        self.pb: PuckBus | None = None
         self.loop: ControlLoop | None = None
         self.controller: ArmController | None = None
         self.phase = "starting"
         self.message = ""
+        self.link_fault: str | None = None  # why the link was lost, while reconnecting
+        self._restart = asyncio.Lock()  # start-up, reconnection and `recover` one at a time
+        self._retry_log = RateLimitedLog(self.log, interval=30.0)
 
     async def start(self) -> None:
         o: WamOptions = self.ctx.options  # type: ignore[assignment]
@@ -96,6 +106,7 @@ class WamNode(Node):
             wake_settle_s=o.wake_settle_s, idle_timeout_s=o.idle_timeout_s,
             velocity_fault_mps=o.velocity_fault_mps, torque_fault_nm=o.torque_fault_nm,
         )  # fmt: skip
+        assert self.pb is not None
         self.phase = "starting"
         info = await asyncio.to_thread(start_up, self.pb, cfg, self._report)
         self.controller = ArmController(info.model, target_timeout=o.target_timeout_s)
@@ -106,13 +117,48 @@ class WamNode(Node):
         self.loop.start()
         self.phase = "running"
 
+    def _close_bus(self) -> None:
+        if self.loop is not None:
+            self.loop.stop()
+        self.loop, self.controller = None, None
+        if self.bus is not None:
+            with contextlib.suppress(Exception):
+                self.bus.shutdown()
+        self.bus, self.pb = None, None
+
+    async def _connect(self) -> None:
+        """Open the bus and run start-up, again and again with back-off until the arm answers."""
+        o: WamOptions = self.ctx.options  # type: ignore[assignment]
+        delay, tries = o.retry_min_s, 0
+        while True:
+            try:
+                self._close_bus()
+                self.bus = await asyncio.to_thread(open_bus, self._can())
+                self.pb = PuckBus(self.bus, o.arm)
+                await self._start_up()
+                if tries:
+                    self._report(f"the arm answers again after {tries} tries: press Shift+Activate")
+                self.link_fault = None
+                return
+            except WamrtError as err:
+                tries += 1
+                self.phase = "reconnecting" if self.link_fault else "starting"
+                text = f"{self.link_fault + '; ' if self.link_fault else ''}waiting for the arm: {err}"
+                self.message = f"{text} (try {tries}, again in {delay:g} s)"
+                self._retry_log.warning(str(err), self.message)
+                self.safety_pub.put(SafetyStatus(arm=o.arm, mode="IDLE", source="driver", last_error=self.message,
+                                                 stamp=time.time()))  # fmt: skip
+            await asyncio.sleep(delay)
+            delay = min(2 * delay, o.retry_max_s)
+
     async def _command(self, req: Request[ArmCommand]) -> ArmState:
         cmd = req.msg
         assert cmd is not None
         if cmd.action == "recover":
-            if self.loop is not None:
-                self.loop.stop()
-            await self._start_up()
+            async with self._restart:
+                if self.loop is not None:
+                    self.loop.stop()
+                await self._connect()
         elif self.controller is None or self.loop is None:
             raise WamrtError("the arm is not started yet")
         elif cmd.action == "hold":
@@ -138,7 +184,8 @@ class WamNode(Node):
         o: WamOptions = self.ctx.options  # type: ignore[assignment]
         self._seq += 1
         if self.loop is None or self.controller is None:
-            return ArmState(arm=o.arm, phase=self.phase, message=self.message, seq=self._seq, stamp=time.time())
+            return ArmState(arm=o.arm, phase=self.phase, fault=self.link_fault, message=self.message, seq=self._seq,
+                            stamp=time.time())  # fmt: skip
         s = self.loop.snapshot()
         tool = tool_position(s.q, self.loop.info.model) + np.array([0, 0, SHOULDER_HEIGHT])
         phase = "faulted" if s.fault else ("running" if s.safety.name == "ACTIVE" else "waiting")
@@ -150,27 +197,32 @@ class WamNode(Node):
             loop=self._loop_stats(), seq=self._seq, stamp=time.time(),
         )  # fmt: skip
 
-    async def run(self) -> None:
+    async def _publish(self) -> None:
         o: WamOptions = self.ctx.options  # type: ignore[assignment]
+        async for _ in self.ctx.every(1.0 / o.state_rate_hz):
+            self.state_pub.put(self.state())
+
+    async def run(self) -> None:
         async with asyncio.TaskGroup() as tg:
             tg.create_task(self.commands.serve(self._command))
-            await self._start_up()
-            async for _ in self.ctx.every(1.0 / o.state_rate_hz):
-                self.state_pub.put(self.state())
-                if self.loop is not None and self.loop.link_lost:
-                    # The arm is already unpowered (zero torques, the module asked to idle). Failing the
-                    # node lets its restart policy reopen the bus and run start-up again (back-off between
-                    # tries); the arm then waits for Shift-activate, as after power-up.
-                    self.state_pub.put(self.state())
-                    raise WamrtError(f"{self.loop.fault}; reconnecting (the node restarts)")
-                if self.loop is not None and not self.loop.running and self.loop.fault is None:
+            tg.create_task(self._publish())
+            async with self._restart:
+                await self._connect()
+            async for _ in self.ctx.every(0.02):
+                loop = self.loop
+                if loop is not None and loop.link_lost:
+                    # The arm is already unpowered (zero torques, the module asked to idle): reconnect.
+                    async with self._restart:
+                        self.link_fault = loop.fault
+                        self.state_pub.put(self.state())
+                        self.log.error("%s: reconnecting", loop.fault)
+                        await self._connect()
+                elif loop is not None and not loop.running and loop.fault is None and not self._restart.locked():
                     raise WamrtError("the control loop thread ended")
 
     async def stop(self) -> None:
-        if getattr(self, "loop", None) is not None:
-            self.loop.stop()
         for item in ("targets", "commands", "state_pub", "safety_pub"):
             if getattr(self, item, None) is not None:
                 getattr(self, item).close()
-        if getattr(self, "bus", None) is not None:
-            self.bus.shutdown()
+        if hasattr(self, "loop"):
+            self._close_bus()
