@@ -183,6 +183,8 @@ def emulate_config(cfg: Config, args: argparse.Namespace) -> Config:
             options["log"] = args.log if len(arms) == 1 else f"{arm.name}-{args.log}"
         if len(arms) == 2:  # the dual-arm rig: both arms in one MuJoCo scene, facing each other
             options |= {"scene": "dual", "scene_arm": i + 1}
+        elif getattr(args, "scene_arm", None):  # one arm of the dual rig, alone in this process
+            options |= {"scene": "dual", "scene_arm": args.scene_arm, "scene_split": True}
         if args.viewer and i == 0:
             options["viewer"] = True
         if getattr(args, "fifo", None):
@@ -328,6 +330,8 @@ def build_parser() -> argparse.ArgumentParser:
     emulate.add_argument("--loss", type=float, default=0.0, metavar="P", help="fault injection: frames lost")
     emulate.add_argument("--corrupt", type=float, default=0.0, metavar="P",
                          help="fault injection: frames damaged (receivers see error frames)")
+    emulate.add_argument("--scene-arm", type=int, choices=[1, 2], metavar="N",
+                         help="emulate arm N of the dual-arm scene alone, with its bottles (one process per arm)")
     emulate.add_argument("--delay", type=float, default=0.0, metavar="P", help="fault injection: frames delayed")
     emulate.add_argument("--delay-ms", type=float, default=3.0, metavar="MS", help="how late a delayed frame is")
     emulate.set_defaults(func=cmd_emulate)
@@ -355,7 +359,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--hgal", action="store_true", help="learn with HGAL instead of HGL")
     demo.add_argument("--skeleton", choices=["synthetic", "oni"], default="synthetic",
                       help="oni: the user rendered to depth, 16zT-coded, recorded and tracked")
-    demo.add_argument("--dual", action="store_true", help="the dual-arm task (offline only, see the message)")
+    demo.add_argument("--dual", action="store_true",
+                      help="the dual-arm task: an emulator and a driver (at 250 Hz) per arm")
     demo.add_argument("--seed", type=int, default=3)
     demo.add_argument("--out", default="wamrt-demo", help="directory for the demo's plots")
     demo.set_defaults(func=cmd_demo)

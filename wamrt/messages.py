@@ -176,6 +176,7 @@ class BottleState(Message):
     knocked: list[str] = []
     count: int = 0  # B: bottles tilted past 45° or moved off their spot
     positions: dict[str, list[float]] = {}
+    scene: str = ""  # which part of the scene: "" all of it, "arm2" that arm's part (one emulator per arm)
     stamp: float = 0.0
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from wamrt import keys
-from wamrt.demo import ARM, RIG, demo_rig, learn, play
+from wamrt.demo import ARM, RIG, demo_rig, learn, play, recover
 from wamrt.errors import WamrtError
 from wamrt.messages import ArmState
 
@@ -29,16 +29,6 @@ def rss_mib(pid: int) -> float:
     except OSError:
         pass
     return float("nan")
-
-
-async def recover(bus) -> None:  # type: ignore[no-untyped-def]
-    """Abort the run, Shift-idle, the driver's start-up again (``recover``), Shift-activate."""
-    from wamrt.messages import ArmCommand, InterventionCommand, InterventionState, PendantCommand, SafetyStatus
-
-    await bus.get(keys.intervention(RIG, "command"), InterventionState, payload=InterventionCommand(action="abort"))
-    await bus.get(keys.arm(RIG, ARM, "pendant"), SafetyStatus, payload=PendantCommand(action="idle"))
-    await bus.get(keys.arm(RIG, ARM, "command"), ArmState, payload=ArmCommand(action="recover"), timeout=60)
-    await bus.get(keys.arm(RIG, ARM, "pendant"), SafetyStatus, payload=PendantCommand(action="activate"))
 
 
 async def soak(seconds: float, out: Path) -> dict[str, Any]:

@@ -94,7 +94,7 @@ class InterventionNode(Node):
         self.arm_states = {a: bus.subscribe(keys.arm(rig, a, "state"), ArmState, maxsize=4) for a in arms}
         self.bottles = bus.subscribe(f"{keys.rig_prefix(rig)}/scene/bottles", BottleState, maxsize=2)
         self.commands = bus.queryable(keys.intervention(rig, "command"), InterventionCommand)
-        self._last_bottles: BottleState | None = None
+        self._bottles: dict[str, BottleState] = {}  # by scene part (one emulator per arm: two parts)
 
     # -- commands ---------------------------------------------------------------------------------------
     def begin(self, trajectory: str | None = None) -> None:
@@ -110,7 +110,7 @@ class InterventionNode(Node):
         self.fsm.start(time.monotonic(), approach=True)
         self.trajectory_id, self.sample_id, self.paused = trajectory, None, False
         self._tool_path = {a.arm: [] for a in self.task.arms}
-        self._knocked_before = set(self._last_bottles.knocked) if self._last_bottles else set()
+        self._knocked_before = self._knocked() or set()
         self.log.info("playing %s", trajectory or "the nominal trajectory")
 
     async def _command(self, req: Request[InterventionCommand]) -> InterventionState:
@@ -142,8 +142,9 @@ class InterventionNode(Node):
 
     def _inputs(self, now: float) -> bool:
         """Take the latest inputs; False while an arm is not running (the run does not advance then)."""
-        if (b := self.bottles.latest()) is not None and b.msg is not None:
-            self._last_bottles = b.msg
+        for b in self.bottles.drain():
+            if b.msg is not None:
+                self._bottles[b.msg.scene] = b.msg
         ok = True
         for arm, sub in self.arm_states.items():
             r = sub.latest()
@@ -172,22 +173,28 @@ class InterventionNode(Node):
         assert self.fsm is not None
         if not self.fsm.at_start():
             return
-        replies = await self.ctx.bus.get(f"{keys.rig_prefix(self.ctx.rig)}/scene/reset", BottleState, timeout=2.0)
+        replies = await self.ctx.bus.get(f"{keys.rig_prefix(self.ctx.rig)}/scene/reset", BottleState, timeout=2.0,
+                                         consolidate=False)  # one reply per emulator (per part of the scene)
         got = [r.msg for r in replies if r.msg is not None]
         if got:
-            self._last_bottles = got[0]
-            self._knocked_before = set(got[0].knocked)
+            self._bottles.update({b.scene: b for b in got})
+            self._knocked_before = self._knocked() or set()
         else:
             self.log.warning("no emulator answered the scene reset: bottles knocked before this run count")
+
+    def _knocked(self) -> set[str] | None:
+        """The bottles knocked over in the whole scene (every part an emulator reported), None if none did."""
+        if not self._bottles:
+            return None
+        return set().union(*(b.knocked for b in self._bottles.values()))
 
     def _finish(self) -> None:
         """Store what the run produced: the corrected sample, or (no intervention) the run as played, with
         the tool path the arms took, the bottles the emulator saw knocked over and the reward (eq. 5)."""
         o: InterventionOptions = self.ctx.options  # type: ignore[assignment]
         assert self.fsm is not None
-        knocked = None
-        if self._last_bottles is not None:
-            knocked = sorted(set(self._last_bottles.knocked) - self._knocked_before)
+        now_knocked = self._knocked()
+        knocked = None if now_knocked is None else sorted(now_knocked - self._knocked_before)
         lengths = [float(path_length(np.array(p).reshape(-1, 3))) for p in self._tool_path.values()]
         fields = dict(
             knocked=knocked, path_length=sum(lengths), parents=[self.trajectory_id] if self.trajectory_id else [],

@@ -92,3 +92,16 @@ def test_the_scene_model_has_the_kinematic_gravity_model() -> None:
         q = rng.uniform(p.lower, p.upper)
         plant.set_joint_positions(q)
         assert np.abs(plant.gravity_torques() - gravity_torques(q, "wam7w")).max() < 1e-9
+
+
+def test_one_arm_of_the_dual_scene_alone_is_where_the_dual_scene_puts_it() -> None:
+    """``dual_arm_scene(only=...)``: one emulator process per arm, each with that arm and its own bottles."""
+    whole = MujocoScene(dual_arm_scene())
+    for arm, bottles in (("arm1", {"C1", "D1"}), ("arm2", {"C2", "D2"})):
+        part = MujocoScene(dual_arm_scene(only=arm))
+        assert list(part.arms) == [arm] and set(part.bottle_positions()) == bottles
+        for name, pos in part.bottle_positions().items():
+            assert np.allclose(pos, whole.bottle_positions()[name])
+        assert np.allclose(part.arms[arm].tool_position(), whole.arms[arm].tool_position())
+    with pytest.raises(ValueError, match="arm1 and arm2"):
+        dual_arm_scene(only="arm3")

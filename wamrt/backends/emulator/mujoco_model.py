@@ -74,8 +74,13 @@ def single_arm_scene(timestep: float = 1e-3, bottles: bool = True, model: Model 
     return SceneSpec(arms=(arm,), bottles=b, timestep=timestep)
 
 
-def dual_arm_scene(timestep: float = 1e-3, bottles: bool = True) -> SceneSpec:
-    """Two WAMs facing each other across the table; each arm's task line and bottles in its own frame."""
+def dual_arm_scene(timestep: float = 1e-3, bottles: bool = True, only: str | None = None) -> SceneSpec:
+    """Two WAMs facing each other across the table; each arm's task line and bottles in its own frame.
+
+    *only* (``"arm1"`` / ``"arm2"``): that arm alone, where the dual scene puts it, with its own two bottles
+    (bottles C1, D1 / C2, D2). Two such scenes in two processes emulate the dual rig on a host that cannot
+    run both arms in one: the arms' paths stay 0.3 m apart, so only arm-arm contact is not modelled.
+    """
     a1 = ArmPlacement("arm1")
     a2 = ArmPlacement("arm2", pos=(TABLE_SIZE, 0.0, 0.0), yaw=np.pi)
     b = (
@@ -84,7 +89,13 @@ def dual_arm_scene(timestep: float = 1e-3, bottles: bool = True) -> SceneSpec:
         Bottle("C2", a2.to_world((0.5, 0.0))),
         Bottle("D2", a2.to_world((0.5, 0.2))),
     )
-    return SceneSpec(arms=(a1, a2), bottles=b if bottles else (), timestep=timestep)
+    arms = (a1, a2)
+    if only is not None:
+        if only not in ("arm1", "arm2"):
+            raise ValueError(f"the dual-arm scene has arm1 and arm2, not {only!r}")
+        arms = tuple(a for a in arms if a.name == only)
+        b = tuple(x for x in b if x.name.endswith(only[-1]))
+    return SceneSpec(arms=arms, bottles=b if bottles else (), timestep=timestep)
 
 
 def _rx(alpha: float) -> list[float]:

@@ -56,6 +56,9 @@ class EmulatorOptions(msgspec.Struct, forbid_unknown_fields=True):
     # MuJoCo backend: the scene this arm is in, and which of its arms it is (dual: 1 or 2).
     scene: Literal["single", "dual"] = "single"
     scene_arm: Annotated[int, Meta(ge=1, le=2)] = 1
+    # Dual scene only: emulate this arm alone where the dual scene puts it, with its own bottles (one
+    # emulator process per arm; see mujoco_model.dual_arm_scene).
+    scene_split: bool = False
     bottles: bool = True
     timestep_s: Annotated[float, Meta(gt=0, le=0.01)] = 1e-3
     viewer: bool = False  # MuJoCo's passive viewer, where a display exists
@@ -114,11 +117,12 @@ class EmulatorNode(Node):
         if o.scene == "dual" and o.model != "wam7w":
             raise WamrtError("the dual-arm scene has two wam7w arms")
         spec = (
-            dual_arm_scene(o.timestep_s, o.bottles)
+            dual_arm_scene(o.timestep_s, o.bottles, only=f"arm{o.scene_arm}" if o.scene_split else None)
             if o.scene == "dual"
             else single_arm_scene(o.timestep_s, o.bottles, o.model)
         )
-        self._scene_key = f"{o.scene}:{o.model}:{o.timestep_s}:{o.bottles}"
+        split = f":arm{o.scene_arm}" if o.scene == "dual" and o.scene_split else ""
+        self._scene_key = f"{o.scene}{split}:{o.model}:{o.timestep_s}:{o.bottles}"
         scene = scenes.acquire(self._scene_key, lambda: MujocoScene(spec))
         self.scene = scene
         return scene.arms[f"arm{o.scene_arm}"]
@@ -165,16 +169,17 @@ class EmulatorNode(Node):
             where = f"python-can {o.interface}"
         self.load_pub = self.ctx.bus.publisher(keys.arm(self.ctx.rig, o.arm, "bus"), CanBusLoad)
         # One node per scene reports its bottles: the one driving the scene's first arm.
+        first = o.scene_arm == 1 or o.scene_split
         self.bottles_pub = (
             self.ctx.bus.publisher(f"{keys.rig_prefix(self.ctx.rig)}/scene/bottles", BottleState)
-            if self.scene is not None and o.scene_arm == 1
+            if self.scene is not None and first
             else None
         )
         self.status_pub = self.ctx.bus.publisher(keys.arm(self.ctx.rig, o.arm, "safety"), SafetyStatus)
         self.pendant_q = self.ctx.bus.queryable(keys.arm(self.ctx.rig, o.arm, "pendant"), PendantCommand)
         self.reset_q = (
             self.ctx.bus.queryable(f"{keys.rig_prefix(self.ctx.rig)}/scene/reset")
-            if self.scene is not None and o.scene_arm == 1 else None
+            if self.scene is not None and first else None
         )  # fmt: skip
         self.log.info("emulated %s %r on %s bus %s", o.model, o.arm, where, o.channel)
         self._seq = 0
@@ -198,7 +203,9 @@ class EmulatorNode(Node):
         assert self.scene is not None
         knocked = self.scene.bottles_knocked()
         positions = {k: [round(float(x), 4) for x in v] for k, v in self.scene.bottle_positions().items()}
-        return BottleState(knocked=knocked, count=len(knocked), positions=positions, stamp=time.time())
+        o: EmulatorOptions = self.ctx.options  # type: ignore[assignment]
+        part = f"arm{o.scene_arm}" if o.scene == "dual" and o.scene_split else ""
+        return BottleState(knocked=knocked, count=len(knocked), positions=positions, scene=part, stamp=time.time())
 
     async def _reset_scene(self, req: Request) -> BottleState:  # type: ignore[type-arg]
         """``wamrt/{rig}/scene/reset``: the bottles stood up again (an emulator-only operator action)."""

@@ -49,6 +49,10 @@ class WamOptions(msgspec.Struct, forbid_unknown_fields=True):
     state_rate_hz: Annotated[float, Meta(gt=0, le=500)] = 50.0
     max_bad_cycles: Annotated[int, Meta(ge=1)] = 50
     fifo_priority: Annotated[int, Meta(ge=1, le=99)] | None = None
+    # The control period: libbarrett's 500 Hz (2 ms) on a real arm. Up to 4 ms (250 Hz) where the host
+    # cannot keep two arms at 500 Hz (the emulated dual-arm demo on 2 cores); the safety module's
+    # heartbeat is still fed many times over.
+    period_s: Annotated[float, Meta(ge=0.002, le=0.004)] = 0.002
     wake_settle_s: Annotated[float, Meta(ge=0)] = 1.0
     idle_timeout_s: Annotated[float, Meta(gt=0)] = 300.0
     retry_min_s: Annotated[float, Meta(gt=0)] = 0.5  # back-off between start-up tries while the arm does not
@@ -111,8 +115,8 @@ class WamNode(Node):
         info = await asyncio.to_thread(start_up, self.pb, cfg, self._report)
         self.controller = ArmController(info.model, target_timeout=o.target_timeout_s)
         self.loop = ControlLoop(
-            self.pb, info, self.controller, max_bad_cycles=o.max_bad_cycles, fifo_priority=o.fifo_priority,
-            on_event=self._event,
+            self.pb, info, self.controller, period=o.period_s, max_bad_cycles=o.max_bad_cycles,
+            fifo_priority=o.fifo_priority, on_event=self._event,
         )  # fmt: skip
         self.loop.start()
         self.phase = "running"
