@@ -195,7 +195,7 @@ class ArmState(Message):
     """The WAM driver's state of an arm, on ``wamrt/{rig}/arm/{arm}/state`` (decimated from 500 Hz)."""
 
     arm: str
-    phase: str = "starting"  # starting, waiting, running, faulted
+    phase: str = "starting"  # starting, waiting (for Shift-activate), running, faulted, reconnecting (CAN link lost)
     safety: SafetyModeName = "IDLE"
     mode: str = "hold"  # controller mode: hold, follow, move
     q: list[float] = []

@@ -124,3 +124,20 @@ async def test_a_full_disk_keeps_the_learned_result_until_it_can_be_written(star
                 await asyncio.sleep(0.1)
         assert TrajectoryStore(small_fs.path).load(rec.id).arms == rec.arms
         assert d.proc.poll() is None  # the daemon is up
+
+
+async def test_workers_do_not_outlive_a_killed_daemon(start_daemon, tmp_path: Path) -> None:
+    """SIGKILL the daemon (no clean stop): its learner worker process notices and exits, no orphan stays."""
+    store_samples(tmp_path, 3)
+    d = daemon(start_daemon, tmp_path)
+    async with await Bus.open(tool_config(ZenohConfig(connect=[d.endpoint]))) as bus:
+        replies = await bus.get("wamrt/test/learner/learn", TrajectoryRecord, timeout=60,
+                                payload=LearnRequest(method="HGL", id="w"))  # fmt: skip
+        assert replies and replies[0].msg is not None, replies
+    workers = spawned_workers(d.proc.pid)
+    assert workers, "the pool keeps its worker process between requests"
+    d.proc.kill()
+    d.proc.wait(5)
+    async with asyncio.timeout(10):
+        while any(Path(f"/proc/{w}").exists() and "spawn" in Path(f"/proc/{w}/cmdline").read_text() for w in workers):
+            await asyncio.sleep(0.1)

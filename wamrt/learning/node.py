@@ -25,7 +25,7 @@ from wamrt import keys
 from wamrt.bus import Request
 from wamrt.errors import WamrtError
 from wamrt.intervention.store import TrajectoryStore, new_id
-from wamrt.learning.worker import learn
+from wamrt.learning.worker import exit_with_parent, learn
 from wamrt.messages import LearnProgress, LearnRequest, TrajectoryArm, TrajectoryRecord
 from wamrt.node import Node
 from wamrt.task import task as task_by_name
@@ -52,7 +52,8 @@ class LearnerNode(Node):
         if self.pool is None:
             o: LearnerOptions = self.ctx.options  # type: ignore[assignment]
             spawn = multiprocessing.get_context("spawn")
-            self.pool = concurrent.futures.ProcessPoolExecutor(o.workers, mp_context=spawn)
+            self.pool = concurrent.futures.ProcessPoolExecutor(o.workers, mp_context=spawn,
+                                                               initializer=exit_with_parent)  # fmt: skip
         return self.pool
 
     async def start(self) -> None:

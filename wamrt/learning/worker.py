@@ -7,6 +7,8 @@ the caller.
 
 from __future__ import annotations
 
+import os
+import threading
 import time
 from typing import Any
 
@@ -17,6 +19,19 @@ from wamrt.learning.hgl import hgl
 from wamrt.learning.reward import evaluate
 from wamrt.learning.sample import Sample
 from wamrt.task import task as task_by_name
+
+
+def exit_with_parent(poll_s: float = 1.0) -> None:
+    """A worker process's initializer: exit as soon as the daemon that started it is gone (SIGKILL, a crash),
+    instead of living on as an orphan; a worker blocked on its job queue would otherwise never notice."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def plane_sample(a: dict[str, Any]) -> Sample:

@@ -135,8 +135,9 @@ class WamNode(Node):
         o: WamOptions = self.ctx.options  # type: ignore[assignment]
         delay, tries = o.retry_min_s, 0
         while True:
+            self.phase = "reconnecting" if self.link_fault else "starting"
             try:
-                self._close_bus()
+                await asyncio.to_thread(self._close_bus)  # joins the loop thread: not on the event loop
                 self.bus = await asyncio.to_thread(open_bus, self._can())
                 self.pb = PuckBus(self.bus, o.arm)
                 await self._start_up()
@@ -146,7 +147,6 @@ class WamNode(Node):
                 return
             except WamrtError as err:
                 tries += 1
-                self.phase = "reconnecting" if self.link_fault else "starting"
                 text = f"{self.link_fault + '; ' if self.link_fault else ''}waiting for the arm: {err}"
                 self.message = f"{text} (try {tries}, again in {delay:g} s)"
                 self._retry_log.warning(str(err), self.message)
@@ -160,8 +160,6 @@ class WamNode(Node):
         assert cmd is not None
         if cmd.action == "recover":
             async with self._restart:
-                if self.loop is not None:
-                    self.loop.stop()
                 await self._connect()
         elif self.controller is None or self.loop is None:
             raise WamrtError("the arm is not started yet")
@@ -229,4 +227,4 @@ class WamNode(Node):
             if getattr(self, item, None) is not None:
                 getattr(self, item).close()
         if hasattr(self, "loop"):
-            self._close_bus()
+            await asyncio.to_thread(self._close_bus)
