@@ -149,7 +149,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     bench = importlib.import_module(f"wamrt.bench.{args.what}")
     out = args.out or f"bench/results/{args.what}.json"
     kwargs = {"seconds": args.seconds} if args.seconds is not None else {}
-    return int(bench.main(count=args.count, out=out, **kwargs))
+    if args.count is not None:  # else the benchmark's own default (round trips, frames per round, ...)
+        kwargs["count"] = args.count
+    return int(bench.main(out=out, **kwargs))
 
 
 def _arm_spec(spec: str) -> ArmConfig:
@@ -311,7 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="run a benchmark, print its figures and write JSON")
     bench.add_argument("what", choices=["bus", "emulator", "physics", "loop", "oni", "learning", "tracker", "soak"])
-    bench.add_argument("--count", type=int, default=5000, help="round trips to time")
+    bench.add_argument("--count", type=int, help="round trips (bus), frames per round (oni), ...: the benchmark's unit")
     bench.add_argument("--seconds", type=float, help="duration of the timed run (default: 3 s; loop: 60 s)")
     bench.add_argument("--out", help="JSON output file (default bench/results/WHAT.json)")
     bench.set_defaults(func=cmd_bench)

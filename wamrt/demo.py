@@ -224,7 +224,7 @@ def top_view(runs: list[tuple[str, TrajectoryRecord]], learned: TrajectoryRecord
         ax.set_ylabel("x [m]")
         ax.set_aspect("equal")
         ax.invert_xaxis()
-        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=3)
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.32), ncol=3)
         ax.set_title(f"wamrt demo: {a.arm}'s tool paths measured on the emulated arm", fontsize=9)
     buf = io.BytesIO()
     fig.savefig(buf, dpi=120, bbox_inches="tight")

@@ -1,4 +1,5 @@
-"""``wamrt bench oni``: 16zT depth decoding speed, 640×480 frames, one core (target ≥ 60 frames/s).
+"""``wamrt bench oni``: 16zT depth decoding speed, 640×480 frames, one core (target ≥ 60 frames/s), and
+the encoder's (what the ``rendered`` skeleton source and the .oni writer spend per frame; no target).
 
 Sources: the depth frames of the two shared real recordings (openni.md §2; directory from
 ``WAMRT_ONI_SAMPLES``, default ``/work/shared/data/oni``; skipped if absent) and frames produced by
@@ -24,7 +25,7 @@ import numpy as np
 
 from wamrt.drivers.skeleton.camera import DepthCamera
 from wamrt.drivers.skeleton.oni import OniReader, OniWriter
-from wamrt.drivers.skeleton.oni.codecs import decode_16zt
+from wamrt.drivers.skeleton.oni.codecs import decode_16zt, encode_16zt
 from wamrt.errors import WamrtError
 
 from .common import version_of, write_json
@@ -115,6 +116,18 @@ def _measure(payloads: list[bytes], frames: int, rounds: int) -> dict[str, Any]:
     }
 
 
+def _measure_encode(frames_: list[np.ndarray], frames: int, rounds: int) -> dict[str, Any]:
+    encode_16zt(frames_[0])  # warm-up
+    fps = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for i in range(frames):
+            encode_16zt(frames_[i % len(frames_)])
+        fps.append(frames / (time.perf_counter() - t0))
+    return {"frames_per_s": statistics.median(fps), "ms_per_frame": 1e3 / statistics.median(fps),
+            "rounds_frames_per_s": fps}  # fmt: skip
+
+
 def run(
     out: str = "bench/results/oni.json", frames: int = 120, rounds: int = 5, synthetic_frames: int = 30
 ) -> dict[str, Any]:
@@ -137,6 +150,7 @@ def run(
     with tempfile.TemporaryDirectory(prefix="wamrt-bench-oni-") as tmp:
         sources["writer_synthetic"] = _writer_payloads(synthetic_frames, Path(tmp))
     results: dict[str, Any] = {}
+    encoded: dict[str, Any] = {}
     with _one_core() as cpu:
         for name, payloads in sources.items():
             results[name] = _measure(payloads, frames, rounds)
@@ -145,6 +159,11 @@ def run(
                 f"  {name:<24} {r['frames_per_s']:7.1f} frames/s ({r['ms_per_frame']:.2f} ms/frame, "
                 f"{r['distinct_frames']} frames of {r['mean_payload_bytes'] / 1e3:.1f} kB)"
             )
+        print("  encoding (16zT, the same frames):")
+        for name, payloads in sources.items():
+            arrays = [decode_16zt(p, 640 * 480) for p in payloads[:10]]
+            encoded[name] = e = _measure_encode(arrays, max(1, frames // 4), rounds)
+            print(f"  {name:<24} {e['frames_per_s']:7.1f} frames/s ({e['ms_per_frame']:.2f} ms/frame)")
     for name, why in skipped.items():
         print(f"  {name:<24} skipped: {why}")
     worst = min(r["frames_per_s"] for r in results.values())
@@ -167,6 +186,7 @@ def run(
             "codec": "16zT",
         },
         "decode_16zt": results,
+        "encode_16zt": encoded,
         "skipped": skipped,
         "targets": {"frames_per_s_at_least": TARGET_FPS, "met": worst >= TARGET_FPS},
     }
