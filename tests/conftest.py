@@ -24,6 +24,13 @@ settings.register_profile("wamrt", derandomize=True, deadline=None)
 settings.load_profile("wamrt")
 
 TESTS = Path(__file__).parent
+
+# `wamrt emulate` options for the real-time tests whose subject is not the heartbeat: SCHED_FIFO for the
+# emulator's threads, and the emulated safety module's heartbeat timeout at 90 ms instead of 50 (the real
+# module's is undocumented, under 100 ms). This 2-vCPU VM deschedules one vCPU for 40-60 ms about every
+# 2 minutes (seen in the soak and in CI: the driver's loop stalls while every other thread sits idle); at
+# 50 ms that idles the arm in whatever test is running then. The heartbeat itself is tested at 50 ms.
+EMULATE_RT = ("--fifo", "70", "--heartbeat-ms", "90")
 sys.path.insert(0, str(TESTS))  # the test node kinds: helpers.nodes:Echo etc.
 
 

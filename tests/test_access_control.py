@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from conftest import free_port
+from conftest import EMULATE_RT, free_port
 
 from wamrt import keys
 from wamrt.bus import Bus
@@ -69,7 +69,7 @@ async def test_a_guest_session_cannot_move_the_arm(start_daemon, tmp_path: Path)
     zenoh_file.write_text(json.dumps({"transport": {"auth": {"usrpwd": a["transport/auth/usrpwd"]}},
                                       "access_control": a["access_control"]}, indent=1))  # fmt: skip
     can_port = free_port()
-    emu = start_daemon(command=("emulate", "--port", str(can_port), "--fifo", "70"), rig=RIG)
+    emu = start_daemon(command=("emulate", "--port", str(can_port), *EMULATE_RT), rig=RIG)
     drv = start_daemon(nodes=DRIVER.format(port=can_port), rig=RIG, connect=(emu.endpoint,),
                        zenoh=f'config_file = "{zenoh_file}"')  # fmt: skip
     guest_cfg = session("guest", "guest-pw", [drv.endpoint])

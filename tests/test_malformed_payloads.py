@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import zenoh
-from conftest import free_port
+from conftest import EMULATE_RT, free_port
 
 from wamrt import keys
 from wamrt.bus import Bus
@@ -101,7 +101,7 @@ async def statuses(bus: Bus) -> dict[int, SystemStatus]:
 
 async def test_garbage_on_every_subscribed_key_and_queryable(start_daemon, tmp_path: Path) -> None:
     can_port = free_port()
-    emu = start_daemon(command=("emulate", "--port", str(can_port), "--fifo", "70"), rig=RIG)
+    emu = start_daemon(command=("emulate", "--port", str(can_port), *EMULATE_RT), rig=RIG)
     drv = start_daemon(nodes=DRIVER.format(port=can_port), rig=RIG, connect=(emu.endpoint,))
     host = start_daemon(nodes=HOST.format(state=tmp_path / "state"), rig=RIG, connect=(emu.endpoint, drv.endpoint))
     procs = {"emulator": emu, "driver": drv, "host": host}

@@ -191,6 +191,8 @@ def emulate_config(cfg: Config, args: argparse.Namespace) -> Config:
             options["viewer"] = True
         if getattr(args, "fifo", None):
             options["fifo_priority"] = args.fifo
+        if getattr(args, "heartbeat_ms", None):
+            options["heartbeat_timeout_s"] = args.heartbeat_ms / 1e3
         if getattr(args, "loss", 0) or getattr(args, "corrupt", 0) or getattr(args, "delay", 0):
             options |= {"inject_loss": args.loss, "inject_corrupt": args.corrupt, "inject_delay": args.delay,
                         "inject_delay_s": args.delay_ms / 1e3}  # fmt: skip
@@ -332,6 +334,8 @@ def build_parser() -> argparse.ArgumentParser:
     emulate.add_argument("--loss", type=float, default=0.0, metavar="P", help="fault injection: frames lost")
     emulate.add_argument("--corrupt", type=float, default=0.0, metavar="P",
                          help="fault injection: frames damaged (receivers see error frames)")
+    emulate.add_argument("--heartbeat-ms", type=float, metavar="MS",
+                         help="the safety module's heartbeat timeout (default 50; the real one's: < 100 ms)")
     emulate.add_argument("--scene-arm", type=int, choices=[1, 2], metavar="N",
                          help="emulate arm N of the dual-arm scene alone, with its bottles (one process per arm)")
     emulate.add_argument("--delay", type=float, default=0.0, metavar="P", help="fault injection: frames delayed")

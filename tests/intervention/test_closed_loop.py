@@ -11,7 +11,7 @@ from collections.abc import AsyncIterator
 from pathlib import Path
 
 import numpy as np
-from conftest import free_port
+from conftest import EMULATE_RT, free_port
 
 from wamrt import keys
 from wamrt.bus import Bus
@@ -80,7 +80,7 @@ async def one_run(start_daemon, tmp_path: Path, user: bool, task: str = "single"
     can_port = free_port()
     arms = ["arm1"] if task == "single" else ["arm1", "arm2"]
     extra = ["--plant", plant] + ([] if task == "single" else ["--arm", "arm1", "--arm", "arm2"])
-    emu = start_daemon(command=("emulate", "--port", str(can_port), "--fifo", "70", *extra), rig=RIG)
+    emu = start_daemon(command=("emulate", "--port", str(can_port), *EMULATE_RT, *extra), rig=RIG)
     # one daemon per driver: two 500 Hz loops in one process share one GIL
     drivers = [start_daemon(nodes=driver_nodes({a: can_port + i}), rig=RIG, connect=(emu.endpoint,))
                for i, a in enumerate(arms)]  # fmt: skip

@@ -10,7 +10,7 @@ import time
 from collections.abc import AsyncIterator
 
 import numpy as np
-from conftest import free_port
+from conftest import EMULATE_RT, free_port
 
 from wamrt import keys
 from wamrt.bus import Bus, Subscription
@@ -89,7 +89,7 @@ async def driver_against(emu_endpoint: str, can_port: int) -> AsyncIterator[Driv
 
 def emulator(start_daemon, *extra: str, port: int | None = None, can_port: int | None = None):  # type: ignore[no-untyped-def]
     can_port = can_port or free_port()
-    command = ("emulate", "--port", str(can_port), "--fifo", "70", *extra)
+    command = ("emulate", "--port", str(can_port), *EMULATE_RT, *extra)
     return start_daemon(command=command, rig=RIG, port=port), can_port
 
 

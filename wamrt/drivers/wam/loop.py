@@ -9,6 +9,8 @@ Shift-activate). Paced by absolute monotonic deadlines (sleep, then a short spin
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import logging
 import sys
 import threading
@@ -145,9 +147,22 @@ class ControlLoop:
 
     # -- lifecycle ---------------------------------------------------------------------------------
     def start(self) -> None:
+        gc.callbacks.append(self._on_gc)
         self._thread.start()
 
+    def _on_gc(self, phase: str, info: dict[str, int]) -> None:
+        """Time the interpreter's garbage collections: a long one holds the GIL against the loop."""
+        if phase == "start":
+            self._gc_started = time.perf_counter()
+            return
+        took = time.perf_counter() - getattr(self, "_gc_started", time.perf_counter())
+        if took > 0.005:
+            log.warning("garbage collection of generation %d took %.1f ms (%d collected)", info.get("generation", -1),
+                        took * 1e3, info.get("collected", 0))  # fmt: skip
+
     def stop(self, timeout: float = 1.0) -> None:
+        with contextlib.suppress(ValueError):
+            gc.callbacks.remove(self._on_gc)
         self._stop.set()
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout)
