@@ -143,6 +143,21 @@ async def host(cfg: Config) -> AsyncIterator[Bus]:
         await task
 
 
+async def activate(bus: Bus, arm: str, timeout: float = 10.0) -> None:
+    """Shift+Activate on *arm*'s emulated pendant, then until its driver reports the arm ACTIVE."""
+    sub = bus.subscribe(keys.arm(RIG, arm, "state"), ArmState, maxsize=4)
+    try:
+        if not await bus.get(keys.arm(RIG, arm, "pendant"), SafetyStatus, payload=PendantCommand(action="activate")):
+            raise WamrtError(f"{arm}: the emulated pendant did not answer Shift+Activate")
+        async with asyncio.timeout(timeout):
+            while (await sub.recv()).msg.safety != "ACTIVE":
+                pass
+    except TimeoutError:
+        raise WamrtError(f"{arm}: not ACTIVE {timeout:.0f} s after Shift+Activate") from None
+    finally:
+        sub.close()
+
+
 class ArmFault(WamrtError):
     """An arm faulted during a run (the safety module idled it, or the driver stopped commanding it)."""
 
@@ -165,8 +180,11 @@ async def play(
                 s = (await states.recv()).msg
                 for name, sub in zip(arms, arm_states, strict=True):
                     a = sub.latest()
-                    if a is not None and a.msg is not None and a.msg.fault:
-                        raise ArmFault(f"{what}: {name} faulted: {a.msg.fault}")
+                    if a is not None and a.msg is not None and (a.msg.fault or a.msg.safety != "ACTIVE"):
+                        # faulted in the driver, or idled by the safety module (a heartbeat, velocity or torque
+                        # fault): either way the run cannot go on until the operator recovers the arm
+                        why = a.msg.fault or f"safety module {a.msg.safety}: {a.msg.message}"
+                        raise ArmFault(f"{what}: {name} stopped: {why}")
                 if s.sample is not None and s.phase == "done":
                     break
     except TimeoutError:
@@ -276,9 +294,7 @@ async def demo_rig(out: Path, skeleton: str = "synthetic", seed: int = 3,
                     raise WamrtError(f"{arm}: the driver's start-up did not complete within 30 s") from None
                 finally:
                     sub.close()
-                pendant = PendantCommand(action="activate")
-                if not await bus.get(keys.arm(RIG, arm, "pendant"), SafetyStatus, payload=pendant):
-                    raise WamrtError(f"{arm}: the emulated pendant did not answer Shift+Activate")
+                await activate(bus, arm)
             yield bus, pids | {"demo": os.getpid()}
 
 
@@ -289,7 +305,7 @@ async def recover(bus: Bus, arms: tuple[str, ...] = (ARM,)) -> None:
     for arm in arms:
         await bus.get(keys.arm(RIG, arm, "pendant"), SafetyStatus, payload=PendantCommand(action="idle"))
         await bus.get(keys.arm(RIG, arm, "command"), ArmState, payload=ArmCommand(action="recover"), timeout=60)
-        await bus.get(keys.arm(RIG, arm, "pendant"), SafetyStatus, payload=PendantCommand(action="activate"))
+        await activate(bus, arm)
 
 
 async def play_recovering(

@@ -39,6 +39,7 @@ class SyntheticSource(SkeletonSource):
         self._phase: str | None = None
         self.watch_first = options.watch_first
         self._trials = 0
+        self._completed = 0
         self._watching = False
 
     def step(self, t: float) -> Step:
@@ -54,7 +55,10 @@ class SyntheticSource(SkeletonSource):
             if self._trials:
                 self.user.new_trial()
             self._trials += 1
-        # The user corrects nominal runs after the first watch_first, and trusts a learned trajectory's replay.
-        correcting = self._trials > self.watch_first and state.trajectory is None
+        if state.phase == "done" and self._phase != "done":
+            self._completed += 1  # an aborted run (phase back to idle) does not count as watched
+        # The user corrects nominal runs once watch_first runs were watched to the end, and trusts a learned
+        # trajectory's replay.
+        correcting = self._completed >= self.watch_first and state.trajectory is None
         self._watching = correcting and state.phase not in ("idle", "approach", "done")
         self._phase = state.phase
