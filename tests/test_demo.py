@@ -29,7 +29,7 @@ def test_demo_learns_a_trajectory_that_knocks_no_bottle(tmp_path: Path) -> None:
 
 
 def test_dual_arm_demo_learns_for_both_arms(tmp_path: Path) -> None:
-    """``--dual``: an emulator and a 250 Hz driver per arm; both arms' bottles, one learned pair of paths."""
+    """``--dual``: an emulator and a 500 Hz driver per arm; both arms' bottles, one learned pair of paths."""
     r = subprocess.run(
         [sys.executable, "-m", "wamrt", "demo", "--dual", "--trials", "1", "--out", str(tmp_path)],
         capture_output=True,
@@ -39,7 +39,7 @@ def test_dual_arm_demo_learns_for_both_arms(tmp_path: Path) -> None:
     assert r.returncode == 0, (r.stdout, r.stderr[-3000:])
     assert "nominal straight line:   B = 4 (C1, C2, D1, D2)" in r.stdout  # both arms' bottles, two emulators
     report = json.loads((tmp_path / "report.json").read_text())
-    assert report["task"] == "dual" and report["control_period_s"] == 0.004
+    assert report["task"] == "dual" and report["control_period_s"] == 0.002
     assert report["replay"]["knocked"] == [] and report["replay"]["reward"] > report["nominal"]["reward"]
     learned = json.loads((tmp_path / "state" / "trajectories" / f"{report['learned']['id']}.json").read_text())
     assert sorted(learned["arms"]) == ["arm1", "arm2"]

@@ -366,7 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--skeleton", choices=["synthetic", "oni"], default="synthetic",
                       help="oni: the user rendered to depth, 16zT-coded, recorded and tracked")
     demo.add_argument("--dual", action="store_true",
-                      help="the dual-arm task: an emulator and a driver (at 250 Hz) per arm")
+                      help="the dual-arm task: an emulator and a driver per arm")
     demo.add_argument("--seed", type=int, default=3)
     demo.add_argument("--out", default="wamrt-demo", help="directory for the demo's plots")
     demo.set_defaults(func=cmd_demo)

@@ -2,8 +2,8 @@
 
 Three processes (five with ``--dual``: an emulator and a driver per arm), as a lab would run them:
 ``wamrt emulate`` (the WAM's pucks and safety module on a socketcand server on 127.0.0.1, a MuJoCo plant
-with the bottles), ``wamrt run`` hosting the WAM driver (its 500 Hz loop alone in its process; 250 Hz for
-the two arms of ``--dual`` on a 2-core machine), and this process hosting the skeleton source (the
+with the bottles), ``wamrt run`` hosting the WAM driver (its 500 Hz loop alone in its process; one per arm
+with ``--dual``), and this process hosting the skeleton source (the
 synthetic user), the intervention FSM, the trajectory store and the learner. Then: the nominal straight
 line (it knocks the bottles), N runs the synthetic user corrects, HGL (or HGAL with ``--hgal``) on the
 stored samples, the learned trajectory replayed on the emulated arm(s); a report and a top view of every
@@ -173,6 +173,7 @@ async def play(
                             payload=InterventionCommand(action="start", trajectory=trajectory))  # fmt: skip
     if not replies or replies[0].msg is None:
         raise WamrtError(f"{what}: the intervention node did not start the run: {replies}")
+    started = replies[0].msg.seq  # states queued before the start (the last run's "done") are not this run's
     s = None
     try:
         async with asyncio.timeout(RUN_TIMEOUT_S):
@@ -185,7 +186,7 @@ async def play(
                         # fault): either way the run cannot go on until the operator recovers the arm
                         why = a.msg.fault or f"safety module {a.msg.safety}: {a.msg.message}"
                         raise ArmFault(f"{what}: {name} stopped: {why}")
-                if s.sample is not None and s.phase == "done":
+                if s.sample is not None and s.phase == "done" and s.seq > started:
                     break
     except TimeoutError:
         last = "no state" if s is None else f"{s.phase} at point {s.index}, {s.hold_reason or 'no hold'}"
@@ -250,7 +251,9 @@ def top_view(runs: list[tuple[str, TrajectoryRecord]], learned: TrajectoryRecord
     return atomic_write_bytes(path, buf.getvalue())
 
 
-DUAL_PERIOD_S = 0.004  # the dual-arm demo's control period: two 500 Hz loops do not fit on 2 cores
+# The dual-arm demo's control period. 500 Hz fits on 2 cores with one emulator process per arm (with both
+# arms in one emulator process it did not, even at 250 Hz); a slower host can use the driver's period_s.
+DUAL_PERIOD_S = 0.002
 
 
 @contextlib.asynccontextmanager
@@ -259,7 +262,7 @@ async def demo_rig(out: Path, skeleton: str = "synthetic", seed: int = 3,
     """The demo's processes started, the drivers up and the arms activated: (the monitor bus, pids).
 
     Single arm: ``wamrt emulate``, ``wamrt run`` (the driver), this process. Dual arm: per arm an emulator
-    process (its part of the dual scene) and a driver daemon at 250 Hz, so that neither arm's real-time
+    process (its part of the dual scene) and a driver daemon, so that neither arm's real-time
     work shares a process (or a GIL) with the other's.
     """
     arms = [a.arm for a in task(task_name).arms]
@@ -341,7 +344,7 @@ async def run_demo(trials: int = 5, hgal: bool = False, skeleton: str = "synthet
     state = out / "state"
     async with demo_rig(out, skeleton, seed, t_.name) as (bus, procs):
         timings[f"start-up ({len(procs)} processes, driver start-up, Shift+Activate)"] = time.monotonic() - t_start
-        what = "two emulated WAMs (MuJoCo, one process each) + two WAM drivers at 250 Hz" if dual else (
+        what = "two emulated WAMs (MuJoCo, one process each) + two WAM drivers" if dual else (
             "emulated WAM (MuJoCo) + WAM driver")  # fmt: skip
         print(f"wamrt demo ({t_.name}-arm task): {what} + synthetic user + FSM + store + learner")
         faults: list[str] = []

@@ -49,9 +49,9 @@ class WamOptions(msgspec.Struct, forbid_unknown_fields=True):
     state_rate_hz: Annotated[float, Meta(gt=0, le=500)] = 50.0
     max_bad_cycles: Annotated[int, Meta(ge=1)] = 50
     fifo_priority: Annotated[int, Meta(ge=1, le=99)] | None = None
-    # The control period: libbarrett's 500 Hz (2 ms) on a real arm. Up to 4 ms (250 Hz) where the host
-    # cannot keep two arms at 500 Hz (the emulated dual-arm demo on 2 cores); the safety module's
-    # heartbeat is still fed many times over.
+    # The control period: libbarrett's 500 Hz (2 ms) on a real arm. Up to 4 ms (250 Hz) where a host cannot
+    # keep its arms at 500 Hz (emulated arms next to the drivers on a small machine); the single-arm task
+    # stays stable at 250 and 333 Hz, and the safety module's heartbeat is still fed many times over.
     period_s: Annotated[float, Meta(ge=0.002, le=0.004)] = 0.002
     wake_settle_s: Annotated[float, Meta(ge=0)] = 1.0
     idle_timeout_s: Annotated[float, Meta(gt=0)] = 300.0
