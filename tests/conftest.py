@@ -31,6 +31,31 @@ TESTS = Path(__file__).parent
 # 2 minutes (seen in the soak and in CI: the driver's loop stalls while every other thread sits idle); at
 # 50 ms that idles the arm in whatever test is running then. The heartbeat itself is tested at 50 ms.
 EMULATE_RT = ("--fifo", "70", "--heartbeat-ms", "90")
+
+
+def driver_nodes(ports: dict[str, int], options: str = "", system: bool = False) -> str:
+    """The ``[[nodes]]`` of a WAM driver daemon: one ``wam`` node per arm on the emulator's socketcand port
+    *ports[arm]* (a daemon of their own: nothing GIL-hungry next to their 500 Hz loops, DESIGN.md §1);
+    *options*: extra TOML lines for each node's options; *system*: a ``system`` node too."""
+    text = "[runtime]\nswitch_interval_s = 0.0005\n"
+    if system:
+        text += '[[nodes]]\nname = "system"\nkind = "system"\n'
+    for arm, port in ports.items():
+        text += f"""
+[[nodes]]
+name = "wam-{arm}"
+kind = "wam"
+[nodes.options]
+arm = "{arm}"
+wake_settle_s = 0.3
+fifo_priority = 80
+{options}
+[nodes.options.can]
+interface = "socketcand"
+channel = "can0"
+options = {{ port = {port} }}
+"""
+    return text
 sys.path.insert(0, str(TESTS))  # the test node kinds: helpers.nodes:Echo etc.
 
 

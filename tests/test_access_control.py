@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from conftest import EMULATE_RT, free_port
+from conftest import EMULATE_RT, driver_nodes, free_port
 
 from wamrt import keys
 from wamrt.bus import Bus
@@ -42,25 +42,6 @@ def session(user: str, password: str, endpoints: list[str]):  # type: ignore[no-
         "transport/auth/usrpwd": {"user": user, "password": password}}), endpoints)  # fmt: skip
 
 
-DRIVER = """
-[runtime]
-switch_interval_s = 0.0005
-
-[[nodes]]
-name = "wam-arm1"
-kind = "wam"
-[nodes.options]
-arm = "arm1"
-wake_settle_s = 0.3
-fifo_priority = 80
-target_timeout_s = 5.0
-[nodes.options.can]
-interface = "socketcand"
-channel = "can0"
-options = {{ port = {port} }}
-"""
-
-
 async def test_a_guest_session_cannot_move_the_arm(start_daemon, tmp_path: Path) -> None:
     users = tmp_path / "users.txt"
     users.write_text("wamrt:daemon-secret\nguest:guest-pw\n")
@@ -70,8 +51,8 @@ async def test_a_guest_session_cannot_move_the_arm(start_daemon, tmp_path: Path)
                                       "access_control": a["access_control"]}, indent=1))  # fmt: skip
     can_port = free_port()
     emu = start_daemon(command=("emulate", "--port", str(can_port), *EMULATE_RT), rig=RIG)
-    drv = start_daemon(nodes=DRIVER.format(port=can_port), rig=RIG, connect=(emu.endpoint,),
-                       zenoh=f'config_file = "{zenoh_file}"')  # fmt: skip
+    drv = start_daemon(nodes=driver_nodes({"arm1": can_port}, "target_timeout_s = 5.0"), rig=RIG,
+                       connect=(emu.endpoint,), zenoh=f'config_file = "{zenoh_file}"')  # fmt: skip
     guest_cfg = session("guest", "guest-pw", [drv.endpoint])
     daemon_cfg = session("wamrt", "daemon-secret", [drv.endpoint])
     operator_cfg = tool_config(ZenohConfig(), [emu.endpoint])  # the pendant is the emulator's

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import zenoh
-from conftest import EMULATE_RT, free_port
+from conftest import EMULATE_RT, driver_nodes, free_port
 
 from wamrt import keys
 from wamrt.bus import Bus
@@ -33,25 +33,6 @@ from wamrt.messages import (
 from wamrt.session import tool_config
 
 RIG = "garbage"
-
-DRIVER = """
-[runtime]
-switch_interval_s = 0.0005
-[[nodes]]
-name = "system"
-kind = "system"
-[[nodes]]
-name = "wam-arm1"
-kind = "wam"
-[nodes.options]
-arm = "arm1"
-wake_settle_s = 0.3
-fifo_priority = 80
-[nodes.options.can]
-interface = "socketcand"
-channel = "can0"
-options = {{ port = {port} }}
-"""
 
 HOST = """
 [runtime]
@@ -102,7 +83,7 @@ async def statuses(bus: Bus) -> dict[int, SystemStatus]:
 async def test_garbage_on_every_subscribed_key_and_queryable(start_daemon, tmp_path: Path) -> None:
     can_port = free_port()
     emu = start_daemon(command=("emulate", "--port", str(can_port), *EMULATE_RT), rig=RIG)
-    drv = start_daemon(nodes=DRIVER.format(port=can_port), rig=RIG, connect=(emu.endpoint,))
+    drv = start_daemon(nodes=driver_nodes({"arm1": can_port}, system=True), rig=RIG, connect=(emu.endpoint,))
     host = start_daemon(nodes=HOST.format(state=tmp_path / "state"), rig=RIG, connect=(emu.endpoint, drv.endpoint))
     procs = {"emulator": emu, "driver": drv, "host": host}
     endpoints = [d.endpoint for d in procs.values()]

@@ -11,7 +11,7 @@ from collections.abc import AsyncIterator
 from pathlib import Path
 
 import numpy as np
-from conftest import EMULATE_RT, free_port
+from conftest import EMULATE_RT, driver_nodes, free_port
 
 from wamrt import keys
 from wamrt.bus import Bus
@@ -23,26 +23,6 @@ from wamrt.session import tool_config
 from wamrt.task import SINGLE
 
 RIG = "loop"
-
-
-def driver_nodes(ports: dict[str, int]) -> str:
-    """The WAM drivers in a daemon of their own: nothing GIL-hungry next to their 500 Hz loops (DESIGN.md §1)."""
-    text = "[runtime]\nswitch_interval_s = 0.0005\n"
-    for arm, port in ports.items():
-        text += f"""
-[[nodes]]
-name = "wam-{arm}"
-kind = "wam"
-[nodes.options]
-arm = "{arm}"
-wake_settle_s = 0.3
-fifo_priority = 80
-[nodes.options.can]
-interface = "socketcand"
-channel = "can0"
-options = {{ port = {port} }}
-"""
-    return text
 
 
 def daemon_config(endpoints: list[str], state_dir: Path, user: bool, task: str = "single") -> Config:
