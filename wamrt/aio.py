@@ -31,6 +31,9 @@ def set_fifo(priority: int | None, what: str) -> bool:
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (PermissionError, OSError, AttributeError) as err:
-        logging.getLogger("wamrt").info("%s stays at normal priority (SCHED_FIFO refused: %s)", what, err)
+        logging.getLogger("wamrt").warning(
+            "%s runs at normal priority: SCHED_FIFO %d refused (%s); grant it with LimitRTPRIO= or CAP_SYS_NICE",
+            what, priority, err,
+        )
         return False
     return True

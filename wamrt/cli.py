@@ -117,7 +117,7 @@ def cmd_nodes(args: argparse.Namespace) -> int:
             if s is None:
                 print(f"{n:<16} {'?':<14} {'?':<11} {'yes':<5}")
                 continue
-            where = s.last_error or f"{s.host}:{s.pid}"
+            where = (s.last_error or f"{s.host}:{s.pid}") + (f"  {s.status}" if s.status else "")
             print(
                 f"{n:<16} {s.kind:<14} {s.phase:<11} {('yes' if n in alive else 'no'):<5} {s.beats:>7} "
                 f"{s.beat_age_s:>6.2f} {s.restarts:>8}  {where}"
@@ -145,12 +145,21 @@ def cmd_config_show(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     import importlib
+    import inspect
 
     bench = importlib.import_module(f"wamrt.bench.{args.what}")
     out = args.out or f"bench/results/{args.what}.json"
-    kwargs = {"seconds": args.seconds} if args.seconds is not None else {}
+    kwargs: dict[str, object] = {"seconds": args.seconds} if args.seconds is not None else {}
     if args.count is not None:  # else the benchmark's own default (round trips, frames per round, ...)
         kwargs["count"] = args.count
+    accepted = inspect.signature(bench.main).parameters
+    for name in ("stress", "cpus", "wire", "setup", "fifo"):
+        value = getattr(args, name, None)
+        if value is None:
+            continue
+        if name not in accepted:
+            raise WamrtError(f"bench {args.what} has no --{name} option")
+        kwargs[name] = value
     return int(bench.main(out=out, **kwargs))
 
 
@@ -191,6 +200,8 @@ def emulate_config(cfg: Config, args: argparse.Namespace) -> Config:
             options["viewer"] = True
         if getattr(args, "fifo", None):
             options["fifo_priority"] = args.fifo
+        if getattr(args, "wire", "loose") == "strict":
+            options["bus_slack_s"] = 0.0
         if getattr(args, "heartbeat_ms", None):
             options["heartbeat_timeout_s"] = args.heartbeat_ms / 1e3
         if getattr(args, "loss", 0) or getattr(args, "corrupt", 0) or getattr(args, "delay", 0):
@@ -314,10 +325,17 @@ def build_parser() -> argparse.ArgumentParser:
     show.set_defaults(func=cmd_config_show)
 
     bench = sub.add_parser("bench", help="run a benchmark, print its figures and write JSON")
-    bench.add_argument("what", choices=["bus", "emulator", "physics", "loop", "oni", "learning", "tracker", "soak"])
+    bench.add_argument("what", choices=["bus", "control", "emulator", "physics", "loop", "oni", "learning", "tracker",
+                                        "soak"])  # fmt: skip
     bench.add_argument("--count", type=int, help="round trips (bus), frames per round (oni), ...: the benchmark's unit")
     bench.add_argument("--seconds", type=float, help="duration of the timed run (default: 3 s; loop: 60 s)")
     bench.add_argument("--out", help="JSON output file (default bench/results/WHAT.json)")
+    bench.add_argument("--stress", choices=["none", "cpu"], help="loop, emulator: a busy process per core beside it")
+    bench.add_argument("--cpus", type=int, metavar="N", help="loop, emulator: pin every process to the first N cores")
+    bench.add_argument("--wire", choices=["loose", "strict"], help="loop, emulator: the emulated bus's wire-time model")
+    bench.add_argument("--setup", choices=["in-process", "across-processes", "both"],
+                       help="loop, emulator: where the emulated arm runs (default both)")
+    bench.add_argument("--fifo", type=int, metavar="PRIO", help="loop: SCHED_FIFO priority of the loop and emulator")
     bench.set_defaults(func=cmd_bench)
 
     emulate = sub.add_parser("emulate", help="run emulated arms (pucks + safety module) on socketcand")
@@ -340,6 +358,9 @@ def build_parser() -> argparse.ArgumentParser:
                          help="emulate arm N of the dual-arm scene alone, with its bottles (one process per arm)")
     emulate.add_argument("--delay", type=float, default=0.0, metavar="P", help="fault injection: frames delayed")
     emulate.add_argument("--delay-ms", type=float, default=3.0, metavar="MS", help="how late a delayed frame is")
+    emulate.add_argument("--wire", choices=["loose", "strict"], default="loose",
+                         help="CAN wire-time model: loose (an idle bus delivers at once) or strict (every frame at "
+                              "its transmit-complete time at 1 Mbit/s, as a real bus)")
     emulate.set_defaults(func=cmd_emulate)
 
     pendant = sub.add_parser("pendant", help="press a pendant button on an emulated arm")

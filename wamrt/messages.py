@@ -84,6 +84,7 @@ class NodeState(Message):
     pid: int = 0
     uptime_s: float = 0.0
     stamp: float = 0.0  # wall-clock seconds (time.time()) when published
+    status: str = ""  # the node's own one-line status (the wam node: its control rate, real-time scheduling)
 
 
 class SubscriptionStats(Message):
@@ -195,7 +196,9 @@ class ArmState(Message):
     """The WAM driver's state of an arm, on ``wamrt/{rig}/arm/{arm}/state`` (decimated from 500 Hz)."""
 
     arm: str
-    phase: str = "starting"  # starting, waiting (for Shift-activate), running, faulted, reconnecting (CAN link lost)
+    # starting, waiting (for Shift-activate), running, faulted, refused (the host cannot hold even a 4 ms
+    # period: activation is undone), reconnecting (CAN link lost)
+    phase: str = "starting"
     safety: SafetyModeName = "IDLE"
     mode: str = "hold"  # controller mode: hold, follow, move
     q: list[float] = []
@@ -209,6 +212,11 @@ class ArmState(Message):
     loop: dict[str, float] = {}
     seq: int = 0
     stamp: float = 0.0
+    period_s: float = 0.002  # the control period the loop runs at (its governor may lengthen it: 2 … 4 ms)
+    reply_window_s: float = 0.0  # how long a cycle waits for the pucks' replies (follows their latency)
+    timing: str = ""  # why it runs at that period, with the measured figures
+    refused: str | None = None  # why the arm must not be activated (Shift+Activate is undone), if it must not
+    realtime: str = ""  # the loop thread's scheduling: "SCHED_FIFO 80", or "normal priority: ... refused"
 
 
 class ArmCommand(Message):

@@ -62,6 +62,7 @@ class NodeContext:
         self.log = logging.getLogger(f"wamrt.node.{cfg.name}")
         self.beats = 0
         self.last_beat = time.monotonic()
+        self.status = ""  # one line the node keeps current; shown in its NodeState and by `wamrt nodes`
         self._beat_lock = threading.Lock()
         # The states of all nodes of this process (the runtime fills this in).
         self.node_states: Callable[[], list[NodeState]] = list

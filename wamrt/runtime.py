@@ -83,6 +83,7 @@ class NodeSupervisor:
             pid=os.getpid(),
             uptime_s=round(time.monotonic() - self.started_at, 3),
             stamp=time.time(),
+            status=self.ctx.status,
         )
 
     def publish_state(self) -> None:

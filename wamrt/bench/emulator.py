@@ -1,20 +1,28 @@
 """``wamrt bench emulator``: how fast the emulated arm answers, in one process and across processes.
 
-- GET→reply latency: GET STAT to puck 1, time until its reply (ID 0x426) arrives, one at a time; over a
-  python-can ``virtual`` bus in this process, and through ``wamrt emulate``'s socketcand server from
-  another process (python-can's ``socketcand`` client, TCP on 127.0.0.1).
-- Complete 7-DOF cycles per second: GET P to group 4, the seven packed replies, the two packed-torque
-  frames (the driver's 2 ms cycle, back to back, as fast as they go).
+The emulator's own costs, measured the way the driver meets them (raw ``(id, data)`` frames, no
+``can.Message`` on the host's side):
 
-Targets (issue 3): p99 < 1 ms in-process, < 2 ms across processes (libbarrett's 1 ms enumeration
-window), and >= 1,000 complete cycles/s in-process.
+- GET STAT → reply: one round trip to puck 1 at a time.
+- GET P → seven replies: the driver's request to group 4 until the last packed position reply is in, once
+  every 2 ms as the loop asks (so caches are as cold as they are in the loop), and back to back.
+- Complete 7-DOF cycles per second: GET P, the seven replies, the two packed-torque frames, back to back.
+
+Set-ups: in this process (the emulated arm on a :class:`~wamrt.backends.can.hub.CanHub`, the host a
+:class:`~wamrt.backends.can.hubbus.HubBus`: the replies are in the host's queue when its ``send`` returns),
+and across processes (``wamrt emulate`` with its MuJoCo plant, wamrt's socketcand client over TCP on
+127.0.0.1). ``--wire strict`` makes the emulated bus deliver every frame at its 1 Mbit/s transmit-complete
+time, as a real bus does (≈ 0.6 ms for GET P and seven replies); ``--stress cpu`` / ``--cpus N`` as for
+``bench loop``.
+
+Goals (issue 14): GET P → seven replies p50 ≤ 100 µs in one process and ≤ 250 µs across processes
+(loose wire: the emulator's own cost); ≥ 3,000 complete cycles/s in one process.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
-import platform
 import signal
 import socket
 import subprocess
@@ -22,44 +30,74 @@ import sys
 import time
 from collections.abc import Iterator
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, NamedTuple
 
 import can
 
+from wamrt.backends.can.hub import CanHub
+from wamrt.backends.can.hubbus import HubBus
+from wamrt.backends.can.raw import raw_frames
+from wamrt.backends.can.transport import open_bus
 from wamrt.backends.emulator.arm import EmulatedArm
-from wamrt.backends.emulator.link import BusLink
+from wamrt.backends.emulator.link import HubLink
+from wamrt.backends.emulator.mujoco_model import single_arm_scene
+from wamrt.backends.emulator.mujoco_plant import MujocoScene
+from wamrt.config import CanConfig
 from wamrt.errors import WamrtError
 from wamrt.session import free_loopback_port
 
-from .common import percentiles, version_of, write_json
+from .common import host_line, host_record, percentiles, write_json
+from .stress import stressed
 
 _perf = time.perf_counter_ns
 GET_STAT = bytes([5])
 GET_P = bytes([48])
 ZERO_TORQUES = bytes([0xAA, 0, 0, 0, 0, 0, 0, 0])
+POSITION_REPLIES = frozenset(0x403 | n << 5 for n in range(1, 8))
+GOALS = {"in_process_get_p_p50_us": 100.0, "across_processes_get_p_p50_us": 250.0, "in_process_cycles_per_s": 3000}
 
 
-def _recv_id(bus: can.BusABC, can_id: int, timeout: float) -> bool:
+class EmulatorProcess(NamedTuple):
+    bus: can.BusABC
+    endpoint: str
+    pid: int
+
+
+def process_cpu_seconds(pid: int) -> float:
+    """User + system CPU time of process *pid* so far, all its threads (``/proc/PID/stat``)."""
+    with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _wait_for(io: Any, wanted: frozenset[int] | set[int], timeout: float) -> bool:
+    """Receive until every ID in *wanted* came (other frames are dropped); False on timeout."""
+    pending = set(wanted)
     deadline = time.monotonic() + timeout
-    while (left := deadline - time.monotonic()) > 0:
-        msg = bus.recv(left)
-        if msg is not None and msg.arbitration_id == can_id:
-            return True
-    return False
+    while pending:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return False
+        frame = io.recv_raw(left)
+        if frame is not None:
+            pending.discard(frame[0])
+    return True
 
 
-def _send(bus: can.BusABC, can_id: int, data: bytes) -> None:
-    bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+def _drain(io: Any) -> None:
+    while io.recv_raw(0.0) is not None:
+        pass
 
 
 def get_latencies(bus: can.BusABC, count: int, warmup: int = 200) -> tuple[list[float], int]:
     """*count* GET STAT → reply round trips to puck 1, in µs, and how many got no reply within 0.1 s."""
+    io = raw_frames(bus)
     out: list[float] = []
     lost = 0
     for i in range(warmup + count):
         t0 = _perf()
-        _send(bus, 0x001, GET_STAT)
-        ok = _recv_id(bus, 0x426, 0.1)
+        io.send_raw(0x001, GET_STAT)
+        ok = _wait_for(io, {0x426}, 0.1)
         if i >= warmup:
             if ok:
                 out.append((_perf() - t0) / 1000.0)
@@ -68,70 +106,96 @@ def get_latencies(bus: can.BusABC, count: int, warmup: int = 200) -> tuple[list[
     return out, lost
 
 
+def get_p_latencies(bus: can.BusABC, count: int, period: float = 0.002, warmup: int = 100) -> tuple[list[float], int]:
+    """GET P → the seventh reply, in µs, one request every *period* s (0: back to back), with the torque
+    frames after each as the driver sends them; and how many requests missed a reply within 20 ms."""
+    io = raw_frames(bus)
+    out: list[float] = []
+    lost = 0
+    deadline = time.monotonic()
+    for i in range(warmup + count):
+        _drain(io)
+        t0 = _perf()
+        io.send_raw(0x404, GET_P)
+        ok = _wait_for(io, POSITION_REPLIES, 0.02)
+        took = (_perf() - t0) / 1000.0
+        io.send_raw_many([(0x401, ZERO_TORQUES), (0x402, ZERO_TORQUES)])
+        if i >= warmup:
+            if ok:
+                out.append(took)
+            else:
+                lost += 1
+        if period > 0:
+            deadline += period
+            left = deadline - time.monotonic()
+            if left > 0:
+                time.sleep(left)
+            else:
+                deadline = time.monotonic()
+    return out, lost
+
+
 def wake_all(bus: can.BusABC, dof: int = 7, timeout: float = 5.0) -> None:
     """SET STAT=2 to every puck, then GET STAT until each answers 2 (§10 step 5)."""
+    io = raw_frames(bus)
     for n in range(1, dof + 1):
-        _send(bus, n, bytes([0x85, 0, 2, 0, 0, 0]))
+        io.send_raw(n, bytes([0x85, 0, 2, 0, 0, 0]))
         time.sleep(0.01)
     deadline = time.monotonic() + timeout
     for n in range(1, dof + 1):
         while True:
-            _send(bus, n, GET_STAT)
-            msg = bus.recv(0.05)
-            if msg is not None and msg.arbitration_id == (0x406 | n << 5) and bytes(msg.data)[2] == 2:
+            io.send_raw(n, GET_STAT)
+            frame = io.recv_raw(0.05)
+            if frame is not None and frame[0] == (0x406 | n << 5) and frame[1][2] == 2:
                 break
             if time.monotonic() > deadline:
                 raise WamrtError(f"puck {n} did not wake")
 
 
-def cycles_per_second(bus: can.BusABC, seconds: float, dof: int = 7) -> dict[str, float]:
+def cycles_per_second(bus: can.BusABC, seconds: float) -> dict[str, float]:
     """Complete cycles (request, all replies, torque frames) run back to back for *seconds*."""
-    replies = {0x403 | n << 5 for n in range(1, dof + 1)}
+    io = raw_frames(bus)
     done = incomplete = 0
     t0 = time.perf_counter()
     end = t0 + seconds
     while time.perf_counter() < end:
-        _send(bus, 0x404, GET_P)
-        pending = set(replies)
-        deadline = time.monotonic() + 0.05
-        while pending and (left := deadline - time.monotonic()) > 0:
-            msg = bus.recv(left)
-            if msg is not None:
-                pending.discard(msg.arbitration_id)
-        if pending:
-            incomplete += 1
-        else:
+        io.send_raw(0x404, GET_P)
+        if _wait_for(io, POSITION_REPLIES, 0.05):
             done += 1
-        _send(bus, 0x401, ZERO_TORQUES)
-        _send(bus, 0x402, ZERO_TORQUES)
+        else:
+            incomplete += 1
+        io.send_raw_many([(0x401, ZERO_TORQUES), (0x402, ZERO_TORQUES)])
     elapsed = time.perf_counter() - t0
     return {"cycles": done, "incomplete": incomplete, "seconds": elapsed, "cycles_per_s": done / elapsed}
 
 
 @contextlib.contextmanager
-def in_process() -> Iterator[can.BusABC]:
-    channel = f"bench-emulator-{os.getpid()}"
-    arm_bus = can.Bus(interface="virtual", channel=channel)
-    host = can.Bus(interface="virtual", channel=channel)
-    link = BusLink(EmulatedArm(), arm_bus)
+def in_process(wire: str = "loose") -> Iterator[can.BusABC]:
+    """The emulated arm (MuJoCo) on a hub of this process, and the host's bus on the same hub."""
+    hub = CanHub(f"bench-emulator-{os.getpid()}", limit=False)
+    if wire == "strict":
+        raise WamrtError("--wire strict needs an event loop for held-back frames: use --setup across-processes")
+    scene = MujocoScene(single_arm_scene())
+    link = HubLink(EmulatedArm("wam7w", scene.arms["arm1"]), hub)
+    host = HubBus(hub=hub)
     try:
         yield host
     finally:
         link.close()
         host.shutdown()
-        arm_bus.shutdown()
 
 
 @contextlib.contextmanager
-def across_processes() -> Iterator[can.BusABC]:
-    """``wamrt emulate`` in a child process; this process connects with python-can's socketcand client."""
-    with emulator_process() as (bus, _endpoint):
-        yield bus
+def across_processes(wire: str = "loose") -> Iterator[can.BusABC]:
+    """``wamrt emulate`` in a child process; this process connects with wamrt's socketcand client."""
+    with emulator_process("--wire", wire) as emu:
+        yield emu.bus
 
 
 @contextlib.contextmanager
-def emulator_process(*args: str) -> Iterator[tuple[can.BusABC, str]]:
-    """``wamrt emulate *args`` in a child process: a socketcand client bus to it and its zenoh endpoint."""
+def emulator_process(*args: str, client: str = "wamrt") -> Iterator[EmulatorProcess]:
+    """``wamrt emulate *args`` in a child process: a socketcand client bus to it (wamrt's own client, or
+    python-can's with ``client="python-can"``), its zenoh endpoint and its pid."""
     can_port, zenoh_port = free_loopback_port(), free_loopback_port()
     child = subprocess.Popen(
         [sys.executable, "-m", "wamrt", "emulate", "--port", str(can_port), "--listen",
@@ -148,8 +212,8 @@ def emulator_process(*args: str) -> Iterator[tuple[can.BusABC, str]]:
                 err = child.stderr.read().decode() if child.stderr else ""
                 raise WamrtError(f"wamrt emulate did not start: {err.strip()[-500:]}")
             time.sleep(0.05)
-        bus = can.Bus(interface="socketcand", channel="can0", host="127.0.0.1", port=can_port, tcp_tune=True)
-        yield bus, f"tcp/127.0.0.1:{zenoh_port}"
+        bus = open_bus(CanConfig(interface="socketcand", channel="can0", options={"port": can_port, "client": client}))
+        yield EmulatorProcess(bus, f"tcp/127.0.0.1:{zenoh_port}", child.pid)
     finally:
         if bus is not None:
             bus.shutdown()
@@ -161,49 +225,79 @@ def emulator_process(*args: str) -> Iterator[tuple[can.BusABC, str]]:
             child.wait(5)
 
 
-def run(count: int, seconds: float) -> dict[str, Any]:
+def _setup_figures(bus: can.BusABC, count: int, seconds: float) -> dict[str, Any]:
+    stat, stat_lost = get_latencies(bus, count)
+    wake_all(bus)
+    paced, paced_lost = get_p_latencies(bus, count, period=0.002)
+    hot, hot_lost = get_p_latencies(bus, count, period=0.0)
+    return {
+        "get_stat_reply_us": {**percentiles(stat), "lost": stat_lost},
+        "get_p_seven_replies_us": {**percentiles(paced), "lost": paced_lost, "paced_s": 0.002},
+        "get_p_seven_replies_back_to_back_us": {**percentiles(hot), "lost": hot_lost},
+        "cycles": cycles_per_second(bus, seconds),
+    }
+
+
+def run(
+    count: int, seconds: float, *, stress: str = "none", cpus: int | None = None, wire: str = "loose",
+    setups: tuple[str, ...] = ("in_process", "across_processes"),
+) -> dict[str, Any]:  # fmt: skip
     results: dict[str, Any] = {}
-    for name, setup in (("in_process", in_process), ("across_processes", across_processes)):
-        with setup() as bus:
-            samples, lost = get_latencies(bus, count)
-            wake_all(bus)
-            cycles = cycles_per_second(bus, seconds)
-        results[name] = {"get_reply_us": {**percentiles(samples), "lost": lost}, "cycles": cycles}
-        fig = results[name]["get_reply_us"]
-        print(
-            f"  {name:<17} GET→reply p50 {fig['p50']:7.1f} µs  p99 {fig['p99']:7.1f} µs"
-            f"  max {fig['max']:8.1f} µs  lost {lost}"
-            f"   complete 7-DOF cycles {cycles['cycles_per_s']:8,.0f}/s",
-            flush=True,
-        )
-    inp, xp = results["in_process"], results["across_processes"]
+    with stressed(stress, cpus) as applied:
+        host = host_record(**applied, wire=wire)
+        print(host_line(host), flush=True)
+        for name in setups:
+            setup = in_process if name == "in_process" else across_processes
+            with setup(wire) as bus:
+                r = results[name] = _setup_figures(bus, count, seconds)
+            s, p = r["get_stat_reply_us"], r["get_p_seven_replies_us"]
+            h, rate = r["get_p_seven_replies_back_to_back_us"], r["cycles"]["cycles_per_s"]
+            print(
+                f"  {name:<17} GET STAT→reply p50 {s['p50']:6.0f} p99 {s['p99']:6.0f} µs | GET P→7 replies every 2 ms"
+                f" p50 {p['p50']:6.0f} p99 {p['p99']:6.0f} max {p['max']:6.0f} µs (lost {p['lost']}) | back to back p50"
+                f" {h['p50']:5.0f} p99 {h['p99']:6.0f} µs | complete 7-DOF cycles {rate:6,.0f}/s",
+                flush=True,
+            )
+    goals: dict[str, Any] = {**GOALS}
+    if "in_process" in results:
+        ip = results["in_process"]
+        goals["in_process_get_p_met"] = ip["get_p_seven_replies_us"]["p50"] <= GOALS["in_process_get_p_p50_us"]
+        goals["in_process_cycles_met"] = ip["cycles"]["cycles_per_s"] >= GOALS["in_process_cycles_per_s"]
+    if "across_processes" in results and wire == "loose":
+        xp = results["across_processes"]["get_p_seven_replies_us"]["p50"]
+        goals["across_processes_get_p_met"] = xp <= GOALS["across_processes_get_p_p50_us"]
     return {
         "benchmark": "emulator",
         "timestamp": datetime.now(UTC).isoformat(timespec="seconds"),
-        "host": {"python": platform.python_version(), "python_can": version_of("python-can"),
-                 "wamrt": version_of("wamrt"), "cpus": os.cpu_count(), "platform": platform.platform()},
-        "params": {"count": count, "cycle_seconds": seconds, "model": "wam7w"},
-        **results,
-        "targets": {
-            "in_process_p99_below_us": 1000, "across_processes_p99_below_us": 2000,
-            "in_process_cycles_per_s_at_least": 1000,
-            "in_process_p99_met": inp["get_reply_us"]["p99"] < 1000,
-            "across_processes_p99_met": xp["get_reply_us"]["p99"] < 2000,
-            "in_process_cycles_met": inp["cycles"]["cycles_per_s"] >= 1000,
+        "host": host,
+        "params": {
+            "count": count,
+            "cycle_seconds": seconds,
+            "model": "wam7w",
+            "wire": wire,
+            "stress": stress,
+            "cpus": cpus,
         },
-    }  # fmt: skip
+        **results,
+        "goals": goals,
+    }
 
 
-def main(count: int = 5000, seconds: float = 3.0, out: str = "bench/results/emulator.json") -> int:
-    if count < 1 or seconds <= 0:
+def main(
+    count: int = 3000, seconds: float = 3.0, out: str = "bench/results/emulator.json", stress: str = "none",
+    cpus: int | None = None, wire: str = "loose", setup: str = "both",
+) -> int:  # fmt: skip
+    if count < 1 or not seconds > 0:
         raise WamrtError("bench emulator needs count >= 1 and seconds > 0")
-    print("wamrt bench emulator: GET→reply latency and complete 7-DOF cycles, in-process and across processes")
-    doc = run(count, seconds)
-    t = doc["targets"]
-    print(
-        f"  targets: in-process p99 < 1 ms {'met' if t['in_process_p99_met'] else 'MISSED'};"
-        f" across processes p99 < 2 ms {'met' if t['across_processes_p99_met'] else 'MISSED'};"
-        f" >= 1,000 cycles/s in-process {'met' if t['in_process_cycles_met'] else 'MISSED'}"
-    )
+    setups = ("in_process", "across_processes") if setup == "both" else (setup.replace("-", "_"),)
+    if wire == "strict":
+        setups = tuple(s for s in setups if s == "across_processes") or ("across_processes",)
+    print(f"wamrt bench emulator: GET→reply latency and complete 7-DOF cycles ({', '.join(setups)}; wire {wire})")
+    doc = run(count, seconds, stress=stress, cpus=cpus, wire=wire, setups=setups)
+    g = doc["goals"]
+    verdicts = [f"{k.removesuffix('_met').replace('_', ' ')} {'met' if v else 'MISSED'}"
+                for k, v in g.items() if k.endswith("_met")]  # fmt: skip
+    if verdicts:
+        print("  goals: " + "; ".join(verdicts))
     print(f"wrote {write_json(doc, out)}")
     return 0

@@ -1,60 +1,89 @@
 """``wamrt bench loop``: the driver's 500 Hz loop in real time, against the emulated arm.
 
 Start-up as on a real arm, Shift-activate on the emulated pendant, then the loop holds the arm for the
-given time (60 s by default) while this process does nothing else. Two set-ups: the emulator in this
-process over python-can ``virtual`` (its clock thread and the loop share the GIL), and ``wamrt emulate``
-(MuJoCo plant) in its own process over the socketcand server on 127.0.0.1.
+given time (60 s by default) while this process does nothing else. Two set-ups: the emulated arm in this
+process on an in-process :class:`~wamrt.backends.can.hub.CanHub` (its clock thread and the loop share the
+GIL), and ``wamrt emulate`` (MuJoCo plant) in its own process over the socketcand server on 127.0.0.1.
 
-Figures: period p50/p99/max, p99 of |period − 2 ms|, overrun fraction, GET-P-to-last-reply latency,
-missed-reply cycles and the CPU share of the loop thread; each set-up once at normal priority and, where
-the process may, once with the loop thread under SCHED_FIFO (priority 80, the driver's ``fifo_priority``).
-Targets (issue 5): p99 period error ≤ 0.5 ms and
-overruns ≤ 0.1 % in-process; ≤ 1 ms and ≤ 1 % across processes.
+Options (``wamrt bench loop --help``): ``--stress cpu`` runs one busy process per core beside it for the
+whole run; ``--cpus N`` pins this process, the emulator and the hogs to the first N cores; ``--wire strict``
+makes the emulated bus deliver every frame at its 1 Mbit/s transmit-complete time, as a real arm's bus
+does; ``--fifo PRIO`` puts the loop (and the emulator's threads) under SCHED_FIFO where permitted;
+``--setup`` picks one set-up.
+
+Figures: the period the loop chose (its governor may lengthen it on a host that cannot hold 2 ms), period
+p50/p99/max and the p99 of |period − nominal|, overruns, missed-reply cycles, late replies, GET P → last
+reply latency, the loop thread's CPU per cycle and its share of a core, and each phase of a cycle (drain,
+request, wait for the replies, decode, control, send) in wall time and CPU. Goals (issue 14) across
+processes, in every stress mode: period error p99 ≤ 1 ms, overruns ≤ 1 %, no fault; the cycle's own CPU
+(everything but waiting) ≤ 150 µs p50.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import os
-import platform
-import sys
 import threading
-from collections import deque
+import time
 from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
 from typing import Any
 
 import can
 
+from wamrt.backends.can.hub import CanHub
+from wamrt.backends.can.hubbus import HubBus
 from wamrt.backends.emulator.arm import EmulatedArm
-from wamrt.backends.emulator.link import BusLink
+from wamrt.backends.emulator.link import HubLink
+from wamrt.backends.emulator.mujoco_model import single_arm_scene
+from wamrt.backends.emulator.mujoco_plant import MujocoScene
 from wamrt.drivers.wam.controller import ArmController
-from wamrt.drivers.wam.loop import ControlLoop, LoopStats
+from wamrt.drivers.wam.loop import PHASES, ControlLoop, LoopStats
 from wamrt.drivers.wam.puckbus import PuckBus
 from wamrt.drivers.wam.startup import StartupConfig, start_up
 from wamrt.errors import WamrtError
 
-from .common import version_of, write_json
-from .emulator import emulator_process
+from .common import host_line, host_record, write_json
+from .emulator import emulator_process, process_cpu_seconds
+from .stress import stressed
 
 Pendant = Callable[[str], None]
-FIFO_PRIORITY = 80
-TARGETS = {"in_process": (0.5, 0.001), "across_processes": (1.0, 0.01)}  # p99 period error ms, overruns
+SETUPS = ("in_process", "across_processes")
+GOALS = {"period_error_p99_ms": 1.0, "overrun_fraction": 0.01, "own_cpu_p50_us": 150.0}
 
 
 @contextlib.contextmanager
-def in_process() -> Iterator[tuple[can.BusABC, Pendant]]:
-    channel = f"bench-loop-{os.getpid()}"
-    arm_bus = can.Bus(interface="virtual", channel=channel)
-    host = can.Bus(interface="virtual", channel=channel)
-    link = BusLink(EmulatedArm(), arm_bus)
+def in_process(wire: str = "loose", fifo: int | None = None) -> Iterator[tuple[can.BusABC, Pendant]]:
+    """The emulated arm (MuJoCo, single-arm scene) on a hub of this process; the host's bus joins it."""
+    hub = CanHub("bench-loop", limit=wire == "strict", slack=0.0)
+    scene = MujocoScene(single_arm_scene())
+    link = HubLink(EmulatedArm("wam7w", scene.arms["arm1"]), hub, fifo_priority=fifo)
+    host = HubBus(hub=hub)
+    loop_thread: threading.Thread | None = None
+    if wire == "strict":  # held-back frames are delivered from an event loop: give the hub one
+        ready, stop = threading.Event(), threading.Event()
+
+        def serve() -> None:
+            async def run() -> None:
+                hub.bind()
+                ready.set()
+                while not stop.is_set():
+                    await asyncio.sleep(0.05)
+                hub.unbind()
+
+            asyncio.run(run())
+
+        loop_thread = threading.Thread(target=serve, name="bench-hub-loop", daemon=True)
+        loop_thread.start()
+        ready.wait(5)
     try:
         yield host, link.arm.pendant
     finally:
+        if loop_thread is not None:
+            stop.set()
+            loop_thread.join(5)
         link.close()
         host.shutdown()
-        arm_bus.shutdown()
 
 
 def _zenoh_pendant(endpoint: str, rig: str = "lab") -> Pendant:
@@ -77,85 +106,106 @@ def _zenoh_pendant(endpoint: str, rig: str = "lab") -> Pendant:
 
 
 @contextlib.contextmanager
-def across_processes() -> Iterator[tuple[can.BusABC, Pendant]]:
-    with emulator_process() as (bus, endpoint):
-        yield bus, _zenoh_pendant(endpoint)
+def across_processes(wire: str = "loose", fifo: int | None = None) -> Iterator[tuple[can.BusABC, Pendant]]:
+    args = ["--wire", wire] + (["--fifo", str(fifo)] if fifo else [])
+    with emulator_process(*args) as emu:
+        press = _zenoh_pendant(emu.endpoint)
+        press.pid = emu.pid  # type: ignore[attr-defined]  # the emulator's CPU is measured too
+        yield emu.bus, press
 
 
-def run_loop(bus: can.BusABC, pendant: Pendant, seconds: float, spin: float, fifo: int | None) -> dict[str, Any]:
+def run_loop(
+    bus: can.BusABC,
+    pendant: Pendant,
+    seconds: float,
+    spin: float,
+    fifo: int | None,
+    adaptive: bool = True,
+) -> dict[str, Any]:
+    """Start-up, activate, hold for *seconds*; the loop's figures, its timing verdicts and any fault."""
     pb = PuckBus(bus, "bench")
     info = start_up(pb, StartupConfig(wake_settle_s=0.2, enumerate_window_s=0.005), lambda text: None)
-    loop = ControlLoop(pb, info, ArmController(info.model), spin=spin, fifo_priority=fifo)
-    window = int(seconds * 500) + 1000
-    loop.stats = LoopStats(nominal=loop.period, periods=deque(maxlen=window), latencies=deque(maxlen=window))
+    events: list[str] = []
+    loop = ControlLoop(pb, info, ArmController(info.model), spin=spin, fifo_priority=fifo, adaptive=adaptive,
+                       profile=True, on_event=lambda kind, text: events.append(f"{kind}: {text}"))  # fmt: skip
+    loop.stats = LoopStats(nominal=loop.period, window=int(seconds * 500) + 1000)
+    emulator_pid = getattr(pendant, "pid", None)
     loop.start()
     try:
         pendant("activate")
-        done = threading.Event()
-        done.wait(seconds)  # this thread idles; the loop runs in its own
-        if loop.safety.name != "ACTIVE":
-            raise WamrtError(f"the arm was not active at the end of the run ({loop.safety.name})")
+        emu0, wall0 = (process_cpu_seconds(emulator_pid) if emulator_pid else 0.0), time.monotonic()
+        threading.Event().wait(seconds)  # this thread idles; the loop runs in its own
+        safety = loop.safety.name
+        emu_share = ((process_cpu_seconds(emulator_pid) - emu0) / (time.monotonic() - wall0)) if emulator_pid else None
     finally:
         loop.stop()
-    if loop.fault:
-        raise WamrtError(f"the loop faulted during the benchmark: {loop.fault}")
-    return {**loop.stats.summary(), "safety": loop.safety.name}
+    r = {**loop.stats.summary(), "safety": safety, "fault": loop.fault, "refusal": loop.refusal,
+         "final_period_ms": loop.period * 1e3, "reply_window_ms": loop.reply_window * 1e3,
+         "realtime": loop.realtime, "timing": loop.timing.reason, "events": events,
+         "emulator_cpu_share": emu_share}  # fmt: skip
+    own = [r[f"{p}_cpu_p50_us"] for p in PHASES if p != "wait" and f"{p}_cpu_p50_us" in r]
+    r["own_cpu_p50_us"] = sum(own)  # the cycle's CPU without waiting for the replies (p50 of each phase)
+    return r
 
 
-def fifo_permitted(priority: int = FIFO_PRIORITY) -> bool:
-    """Whether this process may put a thread under SCHED_FIFO (root, or CAP_SYS_NICE / RLIMIT_RTPRIO)."""
-    result: list[bool] = []
-
-    def probe() -> None:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-            result.append(True)
-        except (PermissionError, OSError, AttributeError):
-            result.append(False)
-
-    t = threading.Thread(target=probe)
-    t.start()
-    t.join()
-    return result[0]
+def _line(name: str, r: dict[str, Any]) -> str:
+    phases = " ".join(f"{p} {r.get(f'{p}_p50_us', 0):.0f}/{r.get(f'{p}_cpu_p50_us', 0):.0f}" for p in PHASES)
+    share = r.get("emulator_cpu_share")
+    emu = f" | emulator process {100 * share:.0f} % of a core" if share is not None else ""
+    return (
+        f"  {name:<17} period {r['final_period_ms']:.1f} ms | p50 {r['period_p50_ms']:.3f} p99 {r['period_p99_ms']:.3f}"
+        f" max {r['period_max_ms']:.1f} ms | |err| p99 {r['period_error_p99_ms']:.3f} ms | overruns"
+        f" {100 * r['overrun_fraction']:.2f} % | missed {r['missed_cycles']} late {r['late_replies']} | GET P→last"
+        f" reply p50 {r['latency_p50_ms']:.3f} p99 {r['latency_p99_ms']:.3f} ms | loop CPU {100 * r['cpu_share']:.0f} %"
+        f" of a core, own {r['own_cpu_p50_us']:.0f} µs/cycle{emu} | phases p50 wall/CPU µs: {phases}"
+        f" | {'FAULT ' + r['fault'] if r['fault'] else 'no fault'} | goals {'met' if r['goals']['met'] else 'MISSED'}"
+    )
 
 
-def run(seconds: float, spin_across: float = 0.0003) -> dict[str, Any]:
+def run(
+    seconds: float, *, stress: str = "none", cpus: int | None = None, wire: str = "loose",
+    setups: tuple[str, ...] = SETUPS, fifo: int | None = None, spin_across: float = 0.0003,
+) -> dict[str, Any]:  # fmt: skip
     results: dict[str, Any] = {}
-    setups = [("in_process", in_process, 0.0, None), ("across_processes", across_processes, spin_across, None)]
-    if fifo_permitted():
-        setups += [("in_process_fifo", in_process, 0.0, FIFO_PRIORITY),
-                   ("across_processes_fifo", across_processes, spin_across, FIFO_PRIORITY)]  # fmt: skip
-    for name, setup, spin, fifo in setups:
-        with setup() as (bus, pendant):
-            r = run_loop(bus, pendant, seconds, spin, fifo)
-        r["fifo_priority"] = fifo
-        err_ms, overruns = TARGETS[name.removesuffix("_fifo")]
-        r["targets"] = {"period_error_p99_ms_at_most": err_ms, "overrun_fraction_at_most": overruns,
-                        "met": r["period_error_p99_ms"] <= err_ms and r["overrun_fraction"] <= overruns}
-        results[name] = r
-        print(
-            f"  {name:<21} period p50 {r['period_p50_ms']:.3f} p99 {r['period_p99_ms']:.3f} max "
-            f"{r['period_max_ms']:.2f} ms | |err| p99 {r['period_error_p99_ms']:.3f} ms | overruns "
-            f"{100 * r['overrun_fraction']:.3f} % | GET P→last reply p50 {r['latency_p50_ms']:.3f} p99 "
-            f"{r['latency_p99_ms']:.3f} ms | missed {r['missed_cycles']} | loop CPU {100 * r['cpu_share']:.0f} %"
-            f" | targets {'met' if r['targets']['met'] else 'MISSED'}",
-            flush=True,
-        )  # fmt: skip
+    with stressed(stress, cpus) as applied:
+        host = host_record(**applied, wire=wire, fifo_priority=fifo)
+        print(host_line(host), flush=True)
+        for name in setups:
+            setup = in_process if name == "in_process" else across_processes
+            spin = spin_across if name == "across_processes" else 0.0
+            with setup(wire, fifo) as (bus, pendant):
+                r = run_loop(bus, pendant, seconds, spin, fifo)
+            r["goals"] = {**GOALS, "met": r["fault"] is None and all(r[k] <= v for k, v in GOALS.items())}
+            results[name] = r
+            print(_line(name, r), flush=True)
+            for e in r["events"]:
+                print(f"      {e}", flush=True)
     return {
         "benchmark": "loop",
         "timestamp": datetime.now(UTC).isoformat(timespec="seconds"),
-        "host": {"python": platform.python_version(), "python_can": version_of("python-can"),
-                 "wamrt": version_of("wamrt"), "cpus": os.cpu_count(), "platform": platform.platform(),
-                 "switch_interval_s": sys.getswitchinterval()},
-        "params": {"seconds": seconds, "period_ms": 2.0, "spin_across_ms": spin_across * 1e3},
+        "host": host,
+        "params": {
+            "seconds": seconds,
+            "nominal_period_ms": 2.0,
+            "spin_across_ms": spin_across * 1e3,
+            "stress": stress,
+            "cpus": cpus,
+            "wire": wire,
+            "fifo": fifo,
+        },
         **results,
-    }  # fmt: skip
+    }
 
 
-def main(count: int = 0, seconds: float = 60.0, out: str = "bench/results/loop.json") -> int:
-    if seconds <= 0:
+def main(
+    count: int = 0, seconds: float = 60.0, out: str = "bench/results/loop.json", stress: str = "none",
+    cpus: int | None = None, wire: str = "loose", setup: str = "both", fifo: int | None = None,
+) -> int:  # fmt: skip
+    if not seconds > 0:
         raise WamrtError("bench loop needs seconds > 0")
-    print(f"wamrt bench loop: {seconds:g} s of the 500 Hz loop holding the emulated arm, in-process and across")
-    doc = run(seconds)
+    setups = SETUPS if setup == "both" else (setup.replace("-", "_"),)
+    print(f"wamrt bench loop: {seconds:g} s of the driver's loop holding the emulated arm ({', '.join(setups)}; "
+          f"stress {stress}, cpus {cpus or 'all'}, wire {wire})", flush=True)  # fmt: skip
+    doc = run(seconds, stress=stress, cpus=cpus, wire=wire, setups=setups, fifo=fifo)
     print(f"wrote {write_json(doc, out)}")
     return 0

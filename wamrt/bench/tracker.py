@@ -11,8 +11,6 @@ target ≥ 30 frames/s holds with the .oni decoding added when the reader is the
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
 from datetime import UTC, datetime
 from pathlib import Path
@@ -34,7 +32,7 @@ from wamrt.drivers.skeleton.synthetic import (
 from wamrt.drivers.skeleton.tracker import HandTracker
 from wamrt.drivers.skeleton.user_model import min_jerk
 
-from .common import version_of, write_json
+from .common import host_line, host_record, version_of, write_json
 
 ONI_FILE = Path("/work/shared/data/oni/kinect_3dj_test.oni")
 HANDS = ("right_hand", "left_hand")
@@ -191,6 +189,8 @@ def run(
     """Render and track ``len(tasks) × len(skills) × len(seeds)`` interventions and *stress_minutes* of
     steering without a raise (at 15 frames/s); print and write the figures."""
     camera = camera or DepthCamera()
+    host = host_record(scipy=version_of("scipy"))
+    print(host_line(host))
     print(f"wamrt bench tracker: {len(tasks) * len(skills) * len(seeds)} rendered interventions,"
           f" {camera.width}x{camera.height} at {fps:g} frames/s")  # fmt: skip
     eps = [episode(task, skill, seed, camera, fps) for task in tasks for skill in skills for seed in seeds]
@@ -263,13 +263,7 @@ def run(
     doc: dict[str, Any] = {
         "benchmark": "tracker",
         "timestamp": datetime.now(UTC).isoformat(timespec="seconds"),
-        "host": {
-            "python": platform.python_version(),
-            "numpy": np.__version__,
-            "scipy": version_of("scipy"),
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-        },
+        "host": host,
         "params": {
             "camera": [camera.width, camera.height],
             "fps": fps,

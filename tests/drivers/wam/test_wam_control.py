@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
@@ -10,8 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wamrt.drivers import kinematics as kin
+from wamrt.drivers.dynamics import ArmDynamics, ReferenceDynamics
+from wamrt.drivers.puck.units import Model
 from wamrt.drivers.wam import control as ctl
-from wamrt.drivers.wam_params import HOME, JOINT_LOWER, JOINT_UPPER, SHOULDER_HEIGHT, TORQUE_LIMIT
+from wamrt.drivers.wam.controller import ArmController
+from wamrt.drivers.wam_params import HOME, HOME_7G, JOINT_LOWER, JOINT_UPPER, SHOULDER_HEIGHT, TORQUE_LIMIT, arm_params
 
 DT = 0.002  # the driver's 2 ms cycle (DESIGN §5)
 TASK_Z = 0.15  # tool plate above the tabletop (DESIGN §4)
@@ -404,3 +408,324 @@ def test_target_fresh():
 @given(stamp=st.floats(0, 1e6), age=st.floats(0, 10), timeout=st.floats(0.01, 5))
 def test_target_fresh_property(stamp, age, timeout):
     assert ctl.target_fresh(stamp, stamp + age, timeout) == ((stamp + age) - stamp <= timeout)
+
+
+# ------------------------------------------------------------------- the float forms of the control law
+
+
+@settings(max_examples=300)
+@given(
+    p=joint_vectors,
+    pd=st.lists(st.floats(-1.5, 1.5), min_size=7, max_size=7),
+    goal=st.lists(st.floats(-4.0, 4.0), min_size=7, max_size=7),
+    dt=st.floats(1e-3, 4e-3),
+    kp=st.floats(1.0, 200.0),
+    vmax=st.floats(0.05, 3.0),
+    amax=st.one_of(st.none(), st.floats(0.1, 10.0)),
+    outside=st.booleans(),
+)
+def test_attractor_step_floats_is_attractor_step(p, pd, goal, dt, kp, vmax, amax, outside):
+    lo, hi = ctl.soft_limits()
+    if outside:  # a reference outside the soft limits (activation at home) may only move back in
+        p = p * 1.5
+    ref = ctl.attractor_step(p, pd, goal, dt, kp, vmax=vmax, amax=amax, limits=(lo, hi))
+    got = ctl.attractor_step_floats(p.tolist(), pd, goal, dt, kp, vmax, amax, lo.tolist(), hi.tolist())
+    np.testing.assert_allclose(got[0], ref[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got[1], ref[1], rtol=0, atol=1e-12)
+
+
+@settings(max_examples=300)
+@given(
+    err=st.lists(st.floats(-0.1, 0.1), min_size=7, max_size=7),
+    derr=st.lists(st.floats(-3, 3), min_size=7, max_size=7),
+    grav=st.lists(st.floats(-40, 40), min_size=7, max_size=7),
+)
+def test_joint_torques_floats_is_joint_torques(err, derr, grav):
+    g = ctl.Gains()
+    q, qd = READY, np.full(7, 0.2)
+    q_ref, qd_ref = READY + np.array(err), qd + np.array(derr)
+    tau, sat = ctl.joint_torques(q, qd, q_ref, qd_ref, g, grav)
+    got_tau, got_sat = ctl.joint_torques_floats(
+        q.tolist(), qd.tolist(), q_ref.tolist(), qd_ref.tolist(), g.kp.tolist(), g.kd.tolist(), g.limit.tolist(),
+        TORQUE_LIMIT.tolist(), grav,
+    )  # fmt: skip
+    np.testing.assert_allclose(got_tau, tau, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(got_sat, sat)
+
+
+@settings(max_examples=100, deadline=None)
+@given(q0=joint_vectors, q1=joint_vectors, vmax=st.floats(0.05, 3.0), amax=st.floats(0.05, 5.0))
+def test_sample_floats_is_sample(q0, q1, vmax, amax):
+    prof = ctl.trapezoid(q0, q1, vmax, amax)
+    for t in (-0.1, 0.0, 0.3 * prof.t_acc, prof.t_acc, 0.5 * prof.duration, prof.duration - 1e-4, prof.duration, 99.0):
+        q, qd = ctl.sample(prof, t)
+        got_q, got_qd = ctl.sample_floats(prof, t)
+        np.testing.assert_allclose(got_q, q, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got_qd, qd, rtol=0, atol=1e-12)
+
+
+def test_elbow_speed_scale_step_and_max_abs_difference():
+    rng = np.random.default_rng(2)
+    for _ in range(100):
+        a, b = rng.normal(size=6), rng.normal(size=6)
+        speed = max(np.linalg.norm(b[:3] - a[:3]), np.linalg.norm(b[3:] - a[3:])) / DT
+        assert ctl.elbow_speed(a.tolist(), b.tolist(), DT) == pytest.approx(speed, rel=1e-14)
+        prev, ref, ref_d, s = rng.normal(size=7), rng.normal(size=7), rng.normal(size=7), rng.uniform()
+        got = ctl.scale_step(prev.tolist(), ref.tolist(), ref_d.tolist(), s)
+        np.testing.assert_array_equal(got[0], prev + s * (ref - prev))
+        np.testing.assert_array_equal(got[1], s * ref_d)
+        assert ctl.max_abs_difference(prev.tolist(), ref.tolist()) == np.abs(prev - ref).max()
+    assert ctl.max_abs_difference([], []) == 0.0
+
+
+@pytest.mark.parametrize("model", ["wam7w", "wam4"])
+def test_elbow_step_bound_bounds_the_elbow_points_step(model):
+    p = arm_params(model)
+    levers = ctl.elbow_levers(p.dh.tolist(), 0.35)
+    rng = np.random.default_rng(4)
+    worst = 0.0
+    for _ in range(3000):
+        a = rng.uniform(p.lower, p.upper)
+        b = a + rng.normal(0.0, 10.0 ** rng.uniform(-4, -0.5), p.n)
+        (e0, b0), (e1, b1) = kin.elbow_points(a), kin.elbow_points(b)
+        moved = max(np.linalg.norm(e1 - e0), np.linalg.norm(b1 - b0))
+        worst = max(worst, moved / ctl.elbow_step_bound(a.tolist(), b.tolist(), levers))
+    assert 0.5 < worst <= 1.0  # a bound, and not a useless one
+
+
+# ----------------------------------------------- the controller: fast law against the numpy reference
+
+
+@dataclass
+class FakeClock:
+    t: float = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+@dataclass
+class Twins:
+    """Controllers of one model driven through the same updates: the numpy reference first, then the fast
+    law on MuJoCo (the default) and, with *numpy_law*, on the numpy dynamics; every result must match."""
+
+    model: Model
+    numpy_law: bool = True
+    clock: FakeClock = field(default_factory=FakeClock)
+    tol: float = 1e-9
+
+    def __post_init__(self) -> None:
+        self.ref = ArmController(self.model, clock=self.clock, dynamics="reference")
+        self.fast = [ArmController(self.model, clock=self.clock)]
+        if self.numpy_law:
+            self.fast.append(ArmController(self.model, clock=self.clock, dynamics=ReferenceDynamics(self.model)))
+        self.every = [self.ref, *self.fast]
+
+    def update(self, q: np.ndarray, qd: np.ndarray, dt: float, active: bool) -> np.ndarray:
+        tau = self.ref.update(q, qd, dt, active)
+        for c in self.fast:
+            got = c.update(q, qd, dt, active)
+            np.testing.assert_allclose(got, tau, rtol=0, atol=self.tol)
+            np.testing.assert_array_equal(c.saturated, self.ref.saturated)
+            assert (c.mode, c.stale) == (self.ref.mode, self.ref.stale)
+            ref_r, got_r = self.ref.reference(), c.reference()
+            assert (ref_r is None) == (got_r is None)
+            if ref_r is not None:
+                np.testing.assert_allclose(got_r, ref_r, rtol=0, atol=self.tol)
+        return tau
+
+    def set_point(self, point: np.ndarray) -> None:
+        reports = [c.set_point(point) for c in self.every]
+        assert len({(r.accepted, r.clamped) for r in reports}) == 1
+
+    def goal(self, goal: np.ndarray) -> None:
+        """Follow *goal* directly (set_point's effect without its IK: goals beyond the soft limits, far ones)."""
+        for c in self.every:
+            with c._lock:
+                c._goal, c._target_stamp, c.mode, c._profile = goal.copy(), self.clock(), "follow", None
+
+    def move_to(self, q: np.ndarray, vmax: float, amax: float) -> None:
+        durations = [c.move_to(q, vmax, amax) for c in self.every]
+        assert max(durations) - min(durations) < 1e-9
+
+
+EPISODES = ("set_point", "far_goal", "sweep", "goal_beyond_limit", "move", "hold", "stale", "inactive", "jumps")
+SWEEP_START = np.array([0.0, 1.2, 0.0, 0.5, 0.0, 0.0, 0.0])  # the arm stretched out forward
+
+
+def random_run(twins: Twins, seed: int, cycles: tuple[int, int] = (100, 300)) -> dict[str, int]:
+    """Every episode of EPISODES once, in a random order, each a command and then *cycles* (random range)
+    control cycles with dt in 1..4 ms and q tracking the reference; returns how often each case came up."""
+    rng = np.random.default_rng(seed)
+    p = arm_params(twins.model)
+    lo, hi = twins.ref.limits
+    seen = dict.fromkeys(("at_limit", "outside_limits", "saturated", "stale", "inactive", "hold", "follow", "move"), 0)
+    q = (HOME_7G if twins.model == "wam7g" else HOME)[: p.n].copy()  # outside the soft limits (J2, J4)
+    for _ in range(20):  # activated at home: held there, outside the soft limits
+        twins.update(q + rng.normal(0.0, 1e-3, p.n), np.zeros(p.n), DT, True)
+        seen["outside_limits"] += bool(np.any((twins.ref.reference() < lo) | (twins.ref.reference() > hi)))
+    for episode in rng.permutation(EPISODES):
+        active, jumps = True, episode == "jumps"
+        ref = twins.ref.reference()
+        assert ref is not None
+        again = None  # the episode's directional point or goal, repeated (fresh) every 50 cycles
+        if episode == "set_point" and p.n == 7:
+            point = rng.uniform([0.2, -0.7, 0.0], [0.9, 0.7, 0.6])  # at times outside the workspace
+            again = lambda point=point: twins.set_point(point)  # noqa: E731
+        elif episode in ("set_point", "far_goal"):
+            goal = np.clip(ref + rng.uniform(-1.5, 1.5, p.n), lo, hi)
+            again = lambda goal=goal: twins.goal(goal)  # noqa: E731
+        elif episode == "sweep":  # J1 with the arm stretched out: the elbow points outrun the Cartesian cap
+            q = SWEEP_START[: p.n] + rng.normal(0.0, 0.05, p.n)
+            twins.update(q, np.zeros(p.n), DT, False)  # inactive: the reference sits on the arm
+            goal = q.copy()
+            goal[0] += rng.choice([-0.45, 0.45])  # inside far_goal: at joint_vmax, not moveTo's speed
+            again = lambda goal=goal: twins.goal(goal)  # noqa: E731
+        elif episode == "goal_beyond_limit":  # from just inside a soft limit, a goal past it
+            j = rng.integers(p.n)
+            q = ref.copy()
+            q[j] = hi[j] - 0.02
+            twins.update(q, np.zeros(p.n), DT, False)  # inactive: the reference sits on the arm
+            goal = q.copy()
+            goal[j] = hi[j] + 0.3
+            again = lambda goal=goal: twins.goal(goal)  # noqa: E731
+        elif episode == "move":
+            twins.move_to(rng.uniform(p.lower, p.upper), rng.uniform(0.3, 1.0), rng.uniform(0.5, 2.0))
+        elif episode == "hold":
+            for c in twins.every:
+                c.hold()
+        elif episode == "stale":
+            twins.goal(np.clip(ref + 0.2, lo, hi))
+            twins.clock.t += 0.6  # past the 0.5 s timeout: the controller holds
+        elif episode == "inactive":
+            active = False
+        for k in range(rng.integers(*cycles)):
+            if again is not None and k % 50 == 0:
+                again()
+            dt = rng.uniform(1e-3, 4e-3)
+            twins.clock.t += dt
+            ref = twins.ref.reference()
+            jump = jumps and rng.uniform() < 0.2  # a bad sample, or the arm pushed away: the PD saturates
+            q = rng.uniform(p.lower, p.upper) if jump else ref + rng.normal(0.0, 3e-3, p.n)
+            twins.update(q, rng.normal(0.0, 0.3, p.n), dt, active)
+            seen["inactive"] += not active
+            seen["stale"] += twins.ref.stale
+            seen[twins.ref.mode] += 1
+            seen["saturated"] += bool(twins.ref.saturated.any())
+            r = twins.ref.reference()
+            seen["at_limit"] += bool(np.any((r == lo) | (r == hi)))
+            seen["outside_limits"] += bool(np.any((r < lo) | (r > hi)))
+    return seen
+
+
+@pytest.fixture
+def count_cases(monkeypatch: pytest.MonkeyPatch) -> dict[str, int]:
+    """Counts, in the fast law, the capped steps and the far goals (spies on control's functions)."""
+    counts = {"capped": 0, "far": 0}
+    scale_step, max_abs_difference = ctl.scale_step, ctl.max_abs_difference
+
+    def spy_scale(*args):  # type: ignore[no-untyped-def]
+        counts["capped"] += 1
+        return scale_step(*args)
+
+    def spy_far(a, b):  # type: ignore[no-untyped-def]
+        d = max_abs_difference(a, b)
+        counts["far"] += d > 0.5
+        return d
+
+    monkeypatch.setattr(ctl, "scale_step", spy_scale)
+    monkeypatch.setattr(ctl, "max_abs_difference", spy_far)
+    return counts
+
+
+@pytest.mark.parametrize(
+    ("model", "seed", "numpy_law"), [("wam7w", 1, True), ("wam7w", 2, False), ("wam7g", 3, False), ("wam4", 4, True)]
+)
+def test_fast_controller_gives_the_reference_torques(model, seed, numpy_law, count_cases):
+    seen = random_run(Twins(model, numpy_law), seed)
+    assert count_cases["capped"] > 0 and count_cases["far"] > 0  # every case of the law came up
+    for case, n in seen.items():
+        assert n > 0, (case, seen)
+
+
+def test_fast_controller_follows_the_task_line_like_the_reference(count_cases):
+    """follow mode with fresh targets, dt jittering 1..4 ms: the Cartesian cap acts, then the arm settles."""
+    twins = Twins("wam7w")
+    rng = np.random.default_rng(8)
+    q = READY.copy()
+    twins.update(q, np.zeros(7), DT, True)
+    for k in range(1200):
+        if k % 100 == 0:
+            twins.set_point(np.array([0.5, rng.uniform(-0.4, 0.4), TASK_Z]))
+        dt = rng.uniform(1e-3, 4e-3)
+        twins.clock.t += dt
+        q = twins.ref.reference() + rng.normal(0.0, 1e-3, 7)
+        twins.update(q, rng.normal(0.0, 0.1, 7), dt, True)
+        assert twins.ref.mode == "follow" and not twins.ref.stale
+    assert count_cases["capped"] > 0
+
+
+class FourMethods:
+    """The least a dynamics object offers: the four methods (no ``beyond``: every step's speed is checked)."""
+
+    def __init__(self, model: Model) -> None:
+        self._numpy = ReferenceDynamics(model)
+
+    def gravity(self, q):  # type: ignore[no-untyped-def]
+        return self._numpy.gravity(q)
+
+    def tool_position(self, q):  # type: ignore[no-untyped-def]
+        return self._numpy.tool_position(q)
+
+    def jacobian(self, q):  # type: ignore[no-untyped-def]
+        return self._numpy.jacobian(q)
+
+    def elbow_points(self, q):  # type: ignore[no-untyped-def]
+        return self._numpy.elbow_points(q)
+
+
+def test_fast_law_on_any_object_with_the_four_methods():
+    clock = FakeClock()
+    ref = ArmController(clock=clock, dynamics="reference")
+    fast = ArmController(clock=clock, dynamics=FourMethods("wam7w"))
+    rng = np.random.default_rng(6)
+    for c in (ref, fast):
+        c.update(SWEEP_START, np.zeros(7), DT, True)
+    goal = SWEEP_START + np.array([0.45, 0.1, 0, -0.1, 0, 0, 0])
+    for k in range(300):
+        if k % 50 == 0:
+            for c in (ref, fast):
+                with c._lock:
+                    c._goal, c._target_stamp, c.mode = goal.copy(), clock(), "follow"
+        clock.t += DT
+        q = ref.reference() + rng.normal(0.0, 1e-3, 7)
+        qd = rng.normal(0.0, 0.1, 7)
+        np.testing.assert_allclose(fast.update(q, qd, DT, True), ref.update(q, qd, DT, True), rtol=0, atol=1e-9)
+
+
+def test_controller_dynamics_option():
+    assert isinstance(ArmController().dynamics, ArmDynamics) and ArmController().fast
+    ref = ArmController(dynamics="reference")
+    assert isinstance(ref.dynamics, ReferenceDynamics) and not ref.fast
+    custom = ArmController("wam4", dynamics=ReferenceDynamics("wam4"))
+    assert custom.fast and custom.dynamics.model == "wam4"  # type: ignore[attr-defined]
+    with pytest.raises(ValueError, match="dynamics"):
+        ArmController(dynamics="pinocchio")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("dynamics", ["mujoco", "reference"])
+def test_update_returns_a_new_array_every_cycle(dynamics):
+    c = ArmController(dynamics=dynamics, clock=FakeClock())
+    q = READY.copy()
+    first = c.update(q, np.zeros(7), DT, True)
+    kept = first.copy()
+    c.set_point(np.array([0.5, 0.3, TASK_Z]))
+    second = c.update(q + 0.01, np.ones(7), DT, True)
+    assert second is not first
+    np.testing.assert_array_equal(first, kept)
+    inactive = c.update(q, np.zeros(7), DT, False)
+    np.testing.assert_allclose(inactive, kin.gravity_torques(q), rtol=0, atol=1e-9)  # gravity alone
+    assert isinstance(c.saturated, np.ndarray) and c.saturated.dtype == bool and c.saturated.shape == (7,)
+    ref = c.reference()
+    assert isinstance(ref, np.ndarray) and ref.shape == (7,)
+    assert c.move_to(HOME) > 0 and c.mode == "move"

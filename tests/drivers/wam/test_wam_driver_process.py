@@ -40,9 +40,13 @@ class Driver:
                 if what(s := (await self.states.recv(timeout=timeout)).msg):
                     return s
 
-    async def pendant(self, action: str) -> None:
+    async def pendant(self, action: str, timeout: float = 15.0) -> None:
+        """Press a pendant button; asked again until the emulator answers (a restarted emulator is reached
+        only once this session's zenoh link to it has come back, which retries with back-off)."""
         key = keys.arm(RIG, "arm1", "pendant")
-        assert await self.bus.get(key, SafetyStatus, payload=PendantCommand(action=action))  # type: ignore[arg-type]
+        async with asyncio.timeout(timeout):
+            while not await self.bus.get(key, SafetyStatus, payload=PendantCommand(action=action), timeout=1.0):  # type: ignore[arg-type]
+                await asyncio.sleep(0.1)  # back-off between tries: no queryable reachable answers at once
 
     async def activate(self) -> ArmState:
         await self.until(lambda s: s.phase == "waiting", 30)  # start-up completed, waiting for Shift-activate

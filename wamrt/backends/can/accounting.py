@@ -136,16 +136,29 @@ class BusLoad:
         self.delayed = 0
         self.dropped = 0
         self.max_delay = 0.0
-        self._recent: deque[tuple[float, int]] = deque()
+        self._recent: deque[tuple[float, int, int]] = deque()  # (when, bits, frames)
         self._recent_bits = 0
+        self._recent_frames = 0
 
     def record(self, bits: int, now: float | None = None) -> None:
         """Count one delivered frame of *bits*."""
         now = self._clock() if now is None else now
         self.frames += 1
         self.bits += bits
-        self._recent.append((now, bits))
+        self._recent.append((now, bits, 1))
+        self._recent_frames += 1
         self._recent_bits += bits
+        self._expire(now)
+
+    def record_many(self, bits: list[int], now: float | None = None) -> None:
+        """Count frames delivered together (one entry per frame in the window)."""
+        now = self._clock() if now is None else now
+        self.frames += len(bits)
+        total = sum(bits)
+        self.bits += total
+        self._recent.append((now, total, len(bits)))
+        self._recent_frames += len(bits)
+        self._recent_bits += total
         self._expire(now)
 
     def record_delay(self, delay: float) -> None:
@@ -160,7 +173,9 @@ class BusLoad:
         horizon = now - self.window
         recent = self._recent
         while recent and recent[0][0] <= horizon:
-            self._recent_bits -= recent.popleft()[1]
+            _, bits, frames = recent.popleft()
+            self._recent_bits -= bits
+            self._recent_frames -= frames
 
     def snapshot(self, now: float | None = None) -> LoadSnapshot:
         now = self._clock() if now is None else now
@@ -172,7 +187,7 @@ class BusLoad:
             delayed=self.delayed,
             dropped=self.dropped,
             max_delay=self.max_delay,
-            frames_per_s=len(self._recent) / self.window,
+            frames_per_s=self._recent_frames / self.window,
             bits_per_s=bits_per_s,
             utilisation=bits_per_s / self.bitrate,
             window=self.window,

@@ -5,6 +5,12 @@ what an in-process participant (the emulated arm, a recorder, a test) attaches t
 call in the sending thread: there is no queue and no event-loop hop on an idle bus. SocketCAN semantics:
 the sender does not see its own frame.
 
+Frames travel in one of two forms. Most code hands the hub :class:`can.Message` objects (``send``,
+``transmit``). The 2 ms path hands it batches of ``(can_id, data)`` pairs (``transmit_frames``) and
+participants that implement ``deliver_raw(frames, stamp)`` get standard data frames that way, a batch at
+a time: no message is built for them, only for participants that take messages. Every other frame (error,
+remote, extended) reaches every participant as a message through ``deliver``.
+
 With ``limit=True`` the hub also behaves like a bus of finite capacity (:class:`~.accounting.BitBudget`):
 frames are booked one after another at the bitrate. A frame that finds the bus idle goes out at once. A
 frame that finds it busy, and whose transmission would complete more than *slack* after it was offered, is
@@ -37,12 +43,21 @@ from .accounting import DEFAULT_BITRATE, BitBudget, BusLoad, LoadSnapshot, frame
 log = logging.getLogger(__name__)
 
 Callback = Callable[[can.Message], None]
+# (standard data frames as (can_id, data), sent back to back; stamp = time.time() at delivery)
+RawCallback = Callable[[list[tuple[int, bytes]], float], None]
 
 
 class Participant(Protocol):
-    """Anything a hub delivers frames to. ``deliver`` may be called from any thread that sends."""
+    """Anything a hub delivers frames to. ``deliver`` may be called from any thread that sends.
+
+    A participant may also define ``deliver_raw(frames, stamp)``: standard data frames then come that way,
+    as ``(can_id, data)`` pairs in batches, without a message (see the module's docstring)."""
 
     def deliver(self, msg: can.Message) -> None: ...
+
+
+def _is_data(msg: can.Message) -> bool:
+    return not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd)
 
 
 class Attachment:
@@ -50,12 +65,15 @@ class Attachment:
 
     The callback runs in the thread that delivers: the sender's on an idle bus, the hub's event loop for
     frames from socketcand clients and for held-back frames. It must be quick and must not block. Frames
-    are shared between receivers: do not modify them.
+    are shared between receivers: do not modify them. With *raw*, standard data frames go to
+    ``raw(frames, stamp)`` in batches instead of *callback*.
     """
 
-    def __init__(self, hub: CanHub, callback: Callback) -> None:
+    def __init__(self, hub: CanHub, callback: Callback, raw: RawCallback | None = None) -> None:
         self.hub = hub
         self._callback = callback
+        if raw is not None:
+            self.deliver_raw = raw
 
     def deliver(self, msg: can.Message) -> None:
         self._callback(msg)
@@ -63,6 +81,10 @@ class Attachment:
     def send(self, msg: can.Message) -> bool:
         """Put *msg* on the bus as this participant (it will not come back here)."""
         return self.hub.send(msg, origin=self)
+
+    def send_raw(self, can_id: int, data: bytes) -> bool:
+        """Put the standard data frame (*can_id*, *data*) on the bus as this participant."""
+        return self.hub.transmit_frames([(can_id, data)], origin=self)
 
     def detach(self) -> None:
         self.hub.leave(self)
@@ -181,6 +203,8 @@ class CanHub:
         self._clock = clock
         self._log = RateLimitedLog(log)
         self._participants: tuple[Participant, ...] = ()
+        # (participant, its deliver_raw or None), rebuilt on join/leave: the delivery loop asks nothing else
+        self._routes: tuple[tuple[Participant, RawCallback | None], ...] = ()
         self._lock = threading.Lock()
         self._load = BusLoad(bitrate, clock=clock)
         self._budget = BitBudget(bitrate)
@@ -198,15 +222,23 @@ class CanHub:
         self.join(att)
         return att
 
+    def attach_raw(self, callback: Callback, raw: RawCallback) -> Attachment:
+        """:meth:`attach`, with standard data frames delivered to ``raw(frames, stamp)``."""
+        att = Attachment(self, callback, raw)
+        self.join(att)
+        return att
+
     def join(self, participant: Participant) -> None:
         """Add a participant (transports use this; in-process code uses :meth:`attach`)."""
         with self._lock:
             if participant not in self._participants:
                 self._participants = (*self._participants, participant)
+                self._routes = tuple((p, getattr(p, "deliver_raw", None)) for p in self._participants)
 
     def leave(self, participant: Participant) -> None:
         with self._lock:
             self._participants = tuple(p for p in self._participants if p is not participant)
+            self._routes = tuple((p, getattr(p, "deliver_raw", None)) for p in self._participants)
 
     @property
     def participants(self) -> tuple[Participant, ...]:
@@ -254,6 +286,44 @@ class CanHub:
         )
         return self.transmit(copy, origin)
 
+    def transmit_raw(self, can_id: int, data: bytes, origin: object | None = None) -> bool:
+        """Put the standard (11-bit) data frame (*can_id*, *data*) on the bus for every participant except
+        *origin*: :meth:`transmit_frames` with one frame."""
+        return self.transmit_frames([(can_id, data)], origin)
+
+    def transmit_frames(self, batch: list[tuple[int, bytes]], origin: object | None = None) -> bool:
+        """Put standard data frames, sent back to back by *origin*, on the bus: the cheap path. Participants
+        with ``deliver_raw`` get the whole batch in one call (a socketcand client then gets one write); a
+        message is built only for those without it, or for a frame the limiter holds back. Returns False if
+        a frame was dropped because the backlog of held-back frames is full."""
+        if self.faults is not None or self.worst_case_stuffing:  # the general path models the damage
+            ok = True
+            for can_id, data in batch:
+                ok &= self.transmit(can.Message(arbitration_id=can_id, data=data, is_extended_id=False), origin)
+            return ok
+        ok = True
+        if self.limit:
+            batch, ok = self._book_frames(batch, origin)
+            if not batch:
+                return ok
+        stamp = time.time()
+        with self._lock:
+            self._load.record_many([47 + 8 * len(data) for _, data in batch])  # nominal bits, standard frames
+        for p, raw in self._routes:
+            if p is origin:
+                continue
+            try:
+                if raw is not None:
+                    raw(batch, stamp)
+                else:
+                    for can_id, data in batch:
+                        p.deliver(can.Message(arbitration_id=can_id, data=data, is_extended_id=False,
+                                              timestamp=stamp, channel=self.name))  # fmt: skip
+            except Exception:
+                self._log.warning(f"deliver:{self.name}", f"CAN hub {self.name}: participant {p!r} failed")
+                log.debug("participant failure", exc_info=True)
+        return ok
+
     def transmit(self, msg: can.Message, origin: object | None = None) -> bool:
         """Like :meth:`send`, but the hub takes *msg* itself and stamps it (for transports that build a
         fresh message per frame)."""
@@ -271,25 +341,66 @@ class CanHub:
                             self._delay_line = DelayLine(self._deliver_late, self.name)
                 self._delay_line.put(msg, origin, late)
                 return True
-        if self.limit and (self._loop is not None or self._bind_running_loop()):
-            with self._lock:
-                now = self._clock()
-                complete = transmit_complete(self._budget.free_at, now, bits, bitrate=self.bitrate)
+        if self.limit:
+            held = self._book(bits, lambda: msg, origin)
+            if held is not None:
+                return held
+        self._deliver(msg, origin, bits)
+        return True
+
+    def _book_frames(
+        self, batch: list[tuple[int, bytes]], origin: object | None
+    ) -> tuple[list[tuple[int, bytes]], bool]:
+        """:meth:`_book` for standard data frames sent back to back, under one lock: the frames that go out
+        now, and False if one was dropped (backlog full)."""
+        if self._loop is None and not self._bind_running_loop():
+            return batch, True
+        now_frames: list[tuple[int, bytes]] = []
+        ok, first = True, False
+        with self._lock:
+            now = self._clock()
+            budget, backlog = self._budget, self._backlog
+            for can_id, data in batch:
+                complete = max(budget.free_at, now) + (47 + 8 * len(data)) / self.bitrate  # transmit_complete
                 due = complete - self.slack
-                hold = bool(self._backlog) or (self._budget.busy(now) and due > now)
-                if hold and len(self._backlog) >= self.max_backlog:
+                hold = bool(backlog) or (budget.busy(now) and due > now)
+                if hold and len(backlog) >= self.max_backlog:
                     self._load.record_drop()
                     self._log.warning(f"backlog:{self.name}", f"CAN hub {self.name}: backlog full, frame dropped")
-                    return False
-                self._budget.free_at = complete
+                    ok = False
+                    continue
+                budget.free_at = complete
                 if hold:
-                    self._backlog.append((max(due, now), now, msg, origin))
-                    first = len(self._backlog) == 1
-            if hold:
-                if first:
-                    self._in_loop(self._arm)
-                return True
-        self._deliver(msg, origin, bits)
+                    msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=False)
+                    backlog.append((max(due, now), now, msg, origin))
+                    first |= len(backlog) == 1
+                else:
+                    now_frames.append((can_id, data))
+        if first:
+            self._in_loop(self._arm)
+        return now_frames, ok
+
+    def _book(self, bits: int, message: Callable[[], can.Message], origin: object | None) -> bool | None:
+        """Book *bits* on the bus (the limiter). None: the frame goes out now; True: it is held back until its
+        transmission completes (minus the slack); False: the backlog is full and the frame is dropped."""
+        if self._loop is None and not self._bind_running_loop():
+            return None
+        with self._lock:
+            now = self._clock()
+            complete = transmit_complete(self._budget.free_at, now, bits, bitrate=self.bitrate)
+            due = complete - self.slack
+            hold = bool(self._backlog) or (self._budget.busy(now) and due > now)
+            if hold and len(self._backlog) >= self.max_backlog:
+                self._load.record_drop()
+                self._log.warning(f"backlog:{self.name}", f"CAN hub {self.name}: backlog full, frame dropped")
+                return False
+            self._budget.free_at = complete
+            if not hold:
+                return None
+            self._backlog.append((max(due, now), now, message(), origin))
+            first = len(self._backlog) == 1
+        if first:
+            self._in_loop(self._arm)
         return True
 
     def _bind_running_loop(self) -> bool:
@@ -305,15 +416,19 @@ class CanHub:
         self._deliver(msg, origin, frame_bits(msg, worst_case=self.worst_case_stuffing))
 
     def _deliver(self, msg: can.Message, origin: object | None, bits: int) -> None:
-        msg.timestamp = time.time()
+        msg.timestamp = stamp = time.time()
         msg.channel = self.name
         with self._lock:
             self._load.record(bits)
-        for p in self._participants:
+        data = bytes(msg.data) if _is_data(msg) else None
+        for p, raw in self._routes:
             if p is origin:
                 continue
             try:
-                p.deliver(msg)
+                if raw is not None and data is not None:
+                    raw([(msg.arbitration_id, data)], stamp)
+                else:
+                    p.deliver(msg)
             except Exception:
                 self._log.warning(f"deliver:{self.name}", f"CAN hub {self.name}: participant {p!r} failed")
                 log.debug("participant failure", exc_info=True)
@@ -370,3 +485,17 @@ class CanHub:
 
     def __repr__(self) -> str:
         return f"CanHub({self.name!r}, participants={len(self._participants)})"
+
+
+_named: dict[str, CanHub] = {}
+_named_lock = threading.Lock()
+
+
+def named_hub(name: str, **options: object) -> CanHub:
+    """The process's hub called *name*, created with *options* on first use (later options are ignored):
+    what python-can's ``wamrt_hub`` interface and the in-process emulator meet on."""
+    with _named_lock:
+        hub = _named.get(name)
+        if hub is None:
+            hub = _named[name] = CanHub(name, **options)  # type: ignore[arg-type]
+        return hub

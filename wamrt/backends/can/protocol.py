@@ -44,6 +44,20 @@ def parse_send(args: list[str]) -> can.Message:
     return can.Message(arbitration_id=arbitration_id, is_extended_id=extended, data=payload, dlc=dlc)
 
 
+def parse_send_frame(args: list[str]) -> tuple[int, bytes] | can.Message:
+    """:func:`parse_send`, with a standard data frame returned as ``(can_id, data)`` (the hub's cheap path)."""
+    if len(args) >= 2 and len(args[0]) <= 3 and len(args[1]) == 1:
+        try:
+            can_id, dlc = int(args[0], 16), int(args[1], 16)
+            data = bytes([int(b, 16) for b in args[2:]])
+        except ValueError:
+            pass  # parse_send says what is wrong
+        else:
+            if can_id <= 0x7FF and dlc <= 8 and len(data) == dlc and all(len(b) <= 2 for b in args[2:]):
+                return can_id, data
+    return parse_send(args)
+
+
 def format_frame(msg: can.Message) -> bytes | None:
     """The ``< frame ... >`` line for *msg*, or None for what the line cannot carry (error, remote, FD)."""
     if msg.is_error_frame or msg.is_remote_frame or msg.is_fd:
@@ -51,6 +65,13 @@ def format_frame(msg: can.Message) -> bytes | None:
     ident = f"{msg.arbitration_id & 0x1FFFFFFF:08X}" if msg.is_extended_id else f"{msg.arbitration_id & 0x7FF:03X}"
     secs, usecs = divmod(round(msg.timestamp * 1_000_000), 1_000_000)
     return f"< frame {ident} {secs}.{usecs:06d} {msg.data.hex().upper()} >".encode("ascii")
+
+
+def format_raw_frames(frames: list[tuple[int, bytes]], stamp: float) -> bytes:
+    """The ``< frame ... >`` lines of standard data frames given as (can_id, data), all stamped *stamp*."""
+    secs, usecs = divmod(round(stamp * 1_000_000), 1_000_000)
+    when = b"%d.%06d" % (secs, usecs)
+    return b"".join([b"< frame %03X %s %s >" % (i & 0x7FF, when, d.hex().upper().encode()) for i, d in frames])
 
 
 def reply(text: str) -> bytes:

@@ -15,8 +15,14 @@ multicast, so clients must be given host and port. It binds only the address it 
 
 python-can's client reads its handshake replies with one ``recv`` each and compares them exactly with
 ``< ok >``, so after the rawmode ``< ok >`` frames are held for *rawmode_delay* (50 ms) and then written
-together; they are not lost. Frames are written straight to the transport from the delivering thread
-when that is the loop's thread (no loop iteration in between), else via ``call_soon_threadsafe``.
+together; they are not lost.
+
+Frames delivered on the server's own thread while it handles a client's data (an emulated arm answering
+a GET with seven replies) are collected and written together when that data has been handled: one TCP
+segment and one system call for the lot, not seven. Frames delivered from other threads go out via
+``call_soon_threadsafe``. The server's event loop uses a ``select``-based selector: its timers (the hub's
+held-back frames) then fire within microseconds of their time, where epoll rounds every timeout up to a
+whole millisecond.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import selectors
 import socket
 import threading
 from collections.abc import Iterable, Mapping
@@ -35,7 +42,7 @@ import can
 from wamrt.logs import RateLimitedLog
 
 from .hub import CanHub
-from .protocol import CommandSplitter, ProtocolError, format_frame, parse_send, reply
+from .protocol import CommandSplitter, ProtocolError, format_frame, format_raw_frames, parse_send_frame, reply
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +77,7 @@ class _Connection(asyncio.Protocol):
         self.hub: CanHub | None = None
         self._held: list[bytes] | None = None  # frames during the rawmode delay
         self._release: asyncio.TimerHandle | None = None
+        self._batch: list[bytes] = []  # frames to write once the current data_received is handled
         self.dropped = 0
 
     # --- asyncio.Protocol -----------------------------------------------------------------------------
@@ -92,14 +100,21 @@ class _Connection(asyncio.Protocol):
         self._transport = None
 
     def data_received(self, data: bytes) -> None:
-        for item in self._splitter.feed(data):
-            if isinstance(item, ProtocolError):
-                self._error(str(item))
-                continue
-            try:
-                self._command(item)
-            except ProtocolError as exc:
-                self._error(str(exc))
+        server = self._server
+        server._batching += 1
+        try:
+            for item in self._splitter.feed(data):
+                if isinstance(item, ProtocolError):
+                    self._error(str(item))
+                    continue
+                try:
+                    self._command(item)
+                except ProtocolError as exc:
+                    self._error(str(exc))
+        finally:
+            server._batching -= 1
+            if not server._batching:
+                server.flush()
 
     def eof_received(self) -> bool | None:
         return None  # close our side too
@@ -116,7 +131,11 @@ class _Connection(asyncio.Protocol):
             raise ProtocolError(f"{verb}: no bus open (open one first: open NAME)")
         elif verb == "send":
             assert self.hub is not None
-            self.hub.transmit(parse_send(args), origin=self)
+            frame = parse_send_frame(args)
+            if isinstance(frame, tuple):
+                self.hub.transmit_frames([frame], origin=self)
+            else:
+                self.hub.transmit(frame, origin=self)
         elif verb == "rawmode":
             self._enter_raw()
             self._write(reply("ok"))
@@ -178,13 +197,29 @@ class _Connection(asyncio.Protocol):
     def deliver(self, msg: can.Message) -> None:
         """Push *msg* to this client (called by the hub, from any thread)."""
         data = format_frame(msg)
-        if data is None:
-            return
+        if data is not None:
+            self._push(data)
+
+    def deliver_raw(self, frames: list[tuple[int, bytes]], stamp: float) -> None:
+        """Push standard data frames, as (can_id, data), to this client (the hub's cheap path)."""
+        self._push(format_raw_frames(frames, stamp))
+
+    def _push(self, line: bytes) -> None:
         if threading.get_ident() == self._loop_thread:
-            self._write_frame(data)
+            if self._server._batching:  # inside a client's data_received: written when it is handled
+                if not self._batch:
+                    self._server._dirty.append(self)
+                self._batch.append(line)
+            else:
+                self._write_frame(line)
             return
         with contextlib.suppress(RuntimeError):  # loop closed: the connection is gone
-            self._loop.call_soon_threadsafe(self._write_frame, data)
+            self._loop.call_soon_threadsafe(self._write_frame, line)
+
+    def flush(self) -> None:
+        batch, self._batch = self._batch, []
+        if batch:
+            self._write_frame(b"".join(batch))
 
     def _write_frame(self, data: bytes) -> None:
         if self._held is not None:
@@ -244,6 +279,14 @@ class SocketcandServer:
         self._server: asyncio.Server | None = None
         self._connections: set[_Connection] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._batching = 0  # > 0 while a client's data is handled on the loop's thread
+        self._dirty: list[_Connection] = []  # connections with frames batched meanwhile
+
+    def flush(self) -> None:
+        """Write the frames batched while a client's data was handled (loop thread)."""
+        dirty, self._dirty = self._dirty, []
+        for conn in dirty:
+            conn.flush()
 
     @property
     def loop(self) -> asyncio.AbstractEventLoop:
@@ -365,7 +408,9 @@ class ThreadedSocketcandServer:
 
         set_fifo(self.fifo_priority, "the socketcand server thread")
         try:
-            asyncio.run(self._serve())
+            # select(): microsecond timeouts for the hub's held-back frames (epoll rounds up to 1 ms)
+            with asyncio.Runner(loop_factory=lambda: asyncio.SelectorEventLoop(selectors.SelectSelector())) as r:
+                r.run(self._serve())
         except BaseException as exc:
             if self._ready.is_set():
                 log.exception("socketcand server thread failed")

@@ -40,21 +40,34 @@ def _probe(host: str, port: int, timeout: float, what: str) -> None:
         raise WamrtError(f"cannot open {what}: no socketcand server at {host}:{port} ({exc})") from exc
 
 
+SOCKETCAND_CLIENTS = ("wamrt", "python-can")
+
+
 def bus_kwargs(cfg: CanConfig) -> dict[str, Any]:
     """The keyword arguments :func:`open_bus` passes to ``can.Bus`` (besides interface and channel).
 
     ``cfg.options`` go through unchanged; ``bitrate`` defaults to ``cfg.bitrate``. For socketcand, host
     defaults to 127.0.0.1, port to 29536 and ``tcp_tune`` (TCP_NODELAY + QUICKACK) to True.
-    ``connect_timeout`` is wamrt's own option (seconds, default 2) and is not passed on.
+    ``connect_timeout`` and ``client`` are wamrt's own options and are not passed on.
     """
     kwargs = dict(cfg.options)
     kwargs.pop("connect_timeout", None)
+    kwargs.pop("client", None)
     kwargs.setdefault("bitrate", cfg.bitrate)
     if cfg.interface == "socketcand":
         kwargs.setdefault("host", "127.0.0.1")
         kwargs["port"] = int(kwargs.get("port", SOCKETCAND_PORT))
         kwargs.setdefault("tcp_tune", True)
     return kwargs
+
+
+def socketcand_client(cfg: CanConfig) -> str:
+    """Which client speaks socketcand for *cfg*: ``wamrt`` (the default, :mod:`.socketcand_client`, built for
+    the 2 ms cycle) or ``python-can`` (python-can's own), from the option ``client``."""
+    client = str(cfg.options.get("client", "wamrt"))
+    if client not in SOCKETCAND_CLIENTS:
+        raise WamrtError(f"{_describe(cfg)}: client must be one of {', '.join(SOCKETCAND_CLIENTS)}, not {client!r}")
+    return client
 
 
 def open_bus(cfg: CanConfig) -> can.BusABC:
@@ -70,7 +83,17 @@ def open_bus(cfg: CanConfig) -> can.BusABC:
         timeout = float(cfg.options.get("connect_timeout", CONNECT_TIMEOUT))
         _probe(kwargs["host"], kwargs["port"], timeout, what)
     try:
+        if cfg.interface == "socketcand" and socketcand_client(cfg) == "wamrt":
+            from .socketcand_client import SocketcandClientBus
+
+            return SocketcandClientBus(channel=cfg.channel, connect_timeout=timeout, **kwargs)
+        if cfg.interface == "wamrt_hub":
+            from .hubbus import HubBus
+
+            return HubBus(channel=cfg.channel, **kwargs)
         return can.Bus(interface=cfg.interface, channel=cfg.channel, **kwargs)
+    except WamrtError:
+        raise
     except Exception as exc:
         raise WamrtError(f"cannot open {what}: {type(exc).__name__}: {exc}") from exc
 

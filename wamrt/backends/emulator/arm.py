@@ -5,6 +5,11 @@ that accept it (their own ID or one of their groups), sends what they answer, an
 overhear what one node sends (the safety module hears the position replies and torque frames). Frames
 go out through a ``send`` callable that a transport binding provides (``link.py``).
 
+The routes (which nodes a CAN ID reaches) are a table built on first use of an ID and rebuilt when a
+node's groups change, so a frame costs one dictionary lookup, not a question to every node. A frame never
+steps the plant: the clock thread does (``tick``), and the encoders a request reads are the plant's last
+state carried forward to the request's instant (:meth:`Plant.motor_angles`), computed once per frame.
+
 Thread-safe: frames may arrive on a reader thread while a clock thread advances the plant.
 """
 
@@ -21,7 +26,8 @@ from wamrt.backends.emulator.node import EmulatedNode, Frame
 from wamrt.backends.emulator.plant import JointDynamicsPlant, Plant
 from wamrt.backends.emulator.puck import EmulatedPuck
 from wamrt.backends.emulator.safety import EmulatedSafetyModule
-from wamrt.drivers.puck.ids import SAFETY_ID, decode_id
+from wamrt.drivers.puck import frames
+from wamrt.drivers.puck.ids import SAFETY_ID, decode_id, encode_id
 from wamrt.drivers.puck.pendant import PendantState
 from wamrt.drivers.puck.properties import SafetyMode
 from wamrt.drivers.puck.units import Model, Transforms, dof
@@ -52,76 +58,170 @@ class EmulatedArm:
         self.dof = dof(model)
         self.plant = plant or JointDynamicsPlant(model)
         self.clock = clock
+        self.step_on_torques = False  # see on_frame
+        self.max_lag = 0.0  # s: the clock thread steps the plant when no torque frame did for this long
         self.wake_delay = wake_delay
         self.start_in_estop = start_in_estop
         self.send: Send = send or (lambda can_id, data: None)
+        # Frames answering one incoming frame go out together (a socketcand client gets them in one write);
+        # a transport binding may replace this with a batch send of its own.
+        self.send_many: Callable[[list[Frame]], None] = lambda batch: [self.send(i, d) for i, d in batch] and None
+        self._outbox: list[Frame] | None = None  # collecting while a frame is handled
         self.events: list[str] = []
         self.frames_in = 0
         self.frames_out = 0
         self._lock = threading.RLock()
+        self._step_lock = threading.Lock()  # one plant step at a time (the clock thread, a pendant action)
         self._tau = np.zeros(self.dof)
+        self._tau_dirty = False
+        self._torque_frame: tuple[bytes, tuple[int, list[int]]] | None = None
         self._t = clock()
         self._last_tick = self._t
         self._transforms = Transforms.for_arm(model, 4096)
+        self._routes: dict[int, tuple[EmulatedNode, ...]] = {}
+        self._angles: list[float] | None = None  # motor angles at the current frame's instant
+        self._now = self._t
         self.pucks = {i: EmulatedPuck(self, i, vers) for i in range(1, self.dof + 1)}
         self.safety = EmulatedSafetyModule(self, safety_vers, heartbeat_timeout)
         self.nodes: dict[int, EmulatedNode] = {**self.pucks, SAFETY_ID: self.safety}
 
     # -- the bus ---------------------------------------------------------------------------------------
-    def on_frame(self, can_id: int, data: bytes) -> None:
-        """A frame from the host (or anyone else on the bus)."""
-        with self._lock:
-            now = self._advance()
-            self.frames_in += 1
+    def routes(self, can_id: int) -> tuple[EmulatedNode, ...]:
+        """The nodes a frame with *can_id* reaches: those that accept its target, never its sender."""
+        nodes = self._routes.get(can_id)
+        if nodes is None:
             sender, target, group = decode_id(can_id)
-            for node in self.nodes.values():
-                if node.node_id != sender and node.accepts(target, group):
+            nodes = tuple(n for n in self.nodes.values() if n.node_id != sender and n.accepts(target, group))
+            self._routes[can_id] = nodes
+        return nodes
+
+    def routes_changed(self) -> None:
+        """A node's group membership changed (SET GRPA/GRPB/GRPC, a reboot): rebuild the routes."""
+        self._routes.clear()
+
+    def on_frame(self, can_id: int, data: bytes) -> None:
+        """A frame from the host (or anyone else on the bus).
+
+        With ``step_on_torques`` (the emulator serving another process), a packed-torque frame (8 bytes) first
+        brings the plant up to now, with the torques that applied until now, then sets the new ones: the
+        plant's time advances where the host's cycle brings new torques anyway, so the clock thread need not
+        wake every millisecond. No reply waits on that step (torque frames are not answered); a request
+        (GET P) never steps the plant. Off by default: a host in this process would pay for the physics in
+        its own send."""
+        if self.step_on_torques and len(data) == 8:
+            self._advance()
+        with self._lock:
+            now = self.clock()
+            self._now, self._angles = now, None
+            self.frames_in += 1
+            nodes = self.routes(can_id)
+            if self._answer_positions(nodes, now, data):
+                return
+            self._outbox = outbox = []
+            try:
+                for node in self.routes(can_id):
                     for out in node.handle(now, can_id, data):
                         self._send_from(node, now, out)
+            finally:
+                self._outbox = None
+                if outbox:
+                    self.send_many(outbox)
+                self._flush_torques()
+
+    def _answer_positions(self, nodes: tuple[EmulatedNode, ...], now: float, data: bytes) -> bool:
+        """The 2 ms path: a GET P to a group of pucks that are all up is answered here in one pass (each
+        puck still makes its own reply), the replies overheard as a batch and sent together. False (nothing
+        done) for any other frame; the general path then handles it the same way, one node at a time."""
+        if len(data) != 1 or not nodes:
+            return False
+        replies: list[Frame] = []
+        for node in nodes:
+            reply = node.position_reply(data)
+            if reply is None:
+                return False
+            replies.append(reply)
+        self.frames_out += len(replies)
+        group = replies[0][0] & 0x1F
+        for node in self.routes(encode_id(0, group, group=True)):  # who hears the position-feedback group
+            if node.node_id != 0:
+                node.overhear_many(now, [r for r in replies if (r[0] >> 5) & 0x1F != node.node_id])
+        self.send_many(replies)
+        return True
 
     def emit(self, node: EmulatedNode, can_id: int, data: bytes) -> None:
         """A frame a node sends on its own initiative (e.g. the safety module's mode broadcast)."""
         with self._lock:
             self._send_from(node, self._t, (can_id, data))
+            self._flush_torques()
 
     def _send_from(self, source: EmulatedNode, now: float, frame: Frame) -> None:
         can_id, data = frame
         self.frames_out += 1
-        self.send(can_id, data)
-        _, target, group = decode_id(can_id)
-        for node in self.nodes.values():  # the other nodes on the bus hear it too
-            if node is not source and node.accepts(target, group):
+        if self._outbox is not None:
+            self._outbox.append(frame)
+        else:
+            self.send(can_id, data)
+        for node in self.routes(can_id):  # the other nodes on the bus hear it too
+            if node is not source:
                 for out in node.overhear(now, can_id, data):
                     self._send_from(node, now, out)
 
     # -- time --------------------------------------------------------------------------------------------
     def _advance(self) -> float:
-        now = self.clock()
-        dt = now - self._t
-        if dt > 0:
-            self.plant.step(min(dt, 0.05))  # a stalled clock thread must not make the plant jump
-            self._t = now
+        """Step the plant to now (its own lock: a frame being handled meanwhile reads the last state)."""
+        with self._step_lock:
+            now = self.clock()
+            dt = now - self._t
+            if dt > 0:
+                self.plant.step(min(dt, 0.05), now)  # a stalled clock thread must not make the plant jump
+                self._t = now
         return now
 
     def tick(self) -> None:
-        """Advance the plant to now and run the safety module's time-driven checks. A tick that comes much
-        later than the last one means this process was starved: the host is not to blame for the replies
-        the emulator did not send meanwhile, so the heartbeat restarts (time stood still for the arm too:
-        the plant steps at most 50 ms)."""
-        with self._lock:
+        """Run the safety module's time-driven checks, and advance the plant to now if no torque frame has
+        done so for ``max_lag`` (no host commanding). A tick that comes much later than the last one means
+        this process was starved: the host is not to blame for the replies the emulator did not send
+        meanwhile, so the heartbeat restarts (time stood still for the arm too: the plant steps at most
+        50 ms). Physics runs outside the arm's lock: frames are answered meanwhile."""
+        now = self.clock()
+        if now - self._t >= self.max_lag:
             now = self._advance()
+        with self._lock:
+            self._now, self._angles = now, None
             if now - self._last_tick > self.safety.heartbeat_timeout / 2:
                 self.safety.emulator_starved(now)
             self._last_tick = now
             self.safety.tick(now)
+            self._flush_torques()
 
     # -- what the nodes use -------------------------------------------------------------------------
     def motor_angle(self, index: int) -> float:
-        return float(self.plant.motor_angles()[index])
+        """Motor *index*'s angle as its encoder reads it at the instant of the frame being handled (the
+        plant's last step carried forward, at most 5 ms), computed once for all motors of that frame."""
+        if self._angles is None:
+            self._angles = self.plant.motor_angle_list(self._now)
+        return self._angles[index]
 
     def set_motor_torque(self, index: int, nm: float) -> None:
-        self._tau[index] = nm
-        self.plant.set_motor_torques(self._tau)
+        """Motor *index*'s torque [N·m] from now on; the plant gets all of them at once when the frame (or
+        tick, or pendant action) that set them is handled."""
+        if self._tau[index] != nm:
+            self._tau[index] = nm
+            self._tau_dirty = True
+
+    def decode_torques(self, data: bytes) -> tuple[int, list[int]]:
+        """A packed-torque frame's (property, slots), decoded once for all the pucks that read it."""
+        last = self._torque_frame
+        if last is not None and last[0] == data:
+            return last[1]
+        decoded = frames.decode_torques(data)
+        self._torque_frame = (data, decoded)
+        return decoded
+
+    def _flush_torques(self) -> None:
+        if self._tau_dirty:
+            self._tau_dirty = False
+            self.plant.set_motor_torques(self._tau)
 
     def set_braking(self, index: int, on: bool) -> None:
         self.plant.set_braking(index, on)
@@ -150,14 +250,17 @@ class EmulatedArm:
         }
         if action not in actions:
             raise ValueError(f"unknown pendant action {action!r} (choose from {', '.join(actions)})")
+        self._advance()
         with self._lock:
-            self._advance()
+            self._now, self._angles = self.clock(), None
             actions[action]()
+            self._flush_torques()
 
     def _put_home(self) -> None:
         if self.mode == SafetyMode.ACTIVE:
             raise ValueError("the arm is active: press Shift+Idle (or E-stop) before moving it by hand")
         self.plant.set_joint_positions(arm_params(self.model).home[: self.dof])
+        self._angles = None
 
     def set_bus_voltage(self, volts: int) -> None:
         with self._lock:

@@ -3,7 +3,9 @@
 
 Frames are handed to the arm as they arrive and replies go out from the same thread, so a GET is
 answered in well under a millisecond; the clock advances the plant and runs the safety module's
-time-driven checks every millisecond, also when the bus is silent.
+time-driven checks every *tick_period* (1 ms), also when the bus is silent. An emulator serving another
+process (``wamrt emulate``) ticks every 2 ms and lets the host's torque frames advance the plant
+(``EmulatedArm.step_on_torques``): one wake-up a cycle less.
 """
 
 from __future__ import annotations
@@ -119,12 +121,24 @@ class HubLink(_Link):
     ) -> None:
         super().__init__(arm, tick_period, fifo_priority)
         self.hub = hub
-        self._attachment = hub.attach(self._deliver)
+        self._attachment = hub.attach_raw(self._deliver, self._deliver_raw)
         arm.send = self._send
+        arm.send_many = self._send_many
         self._start()
 
+    def _deliver_raw(self, frames: list[tuple[int, bytes]], stamp: float) -> None:
+        for can_id, data in frames:
+            try:
+                self.arm.on_frame(can_id, data)
+            except Exception:
+                self.errors += 1
+                log.exception("emulator failed on frame %03X %s", can_id, data.hex())
+
     def _send(self, can_id: int, data: bytes) -> None:
-        if not self._attachment.send(_message(can_id, data)):  # the limiter's backlog is full
+        self._send_many([(can_id, data)])
+
+    def _send_many(self, frames: list[tuple[int, bytes]]) -> None:
+        if not self.hub.transmit_frames(frames, origin=self._attachment):  # the limiter's backlog is full
             self.errors += 1
 
     def close(self) -> None:

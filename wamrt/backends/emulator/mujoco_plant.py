@@ -20,9 +20,10 @@ import mujoco
 import numpy as np
 
 from wamrt.backends.emulator.mujoco_model import SceneSpec, compile_scene
-from wamrt.backends.emulator.plant import Array, Plant
+from wamrt.backends.emulator.plant import Array, Plant, ahead_of
 from wamrt.drivers.puck.units import j2mp
 from wamrt.drivers.wam_params import arm_params
+from wamrt.smallmat import extrapolated_map
 
 BRAKE_DAMPING = np.array([40.0, 40.0, 20.0, 20.0, 3.0, 3.0, 0.5])  # N·m·s while a motor is braked
 KNOCK_TILT = np.deg2rad(45.0)  # a bottle tilted past this is knocked (DESIGN.md §4)
@@ -38,9 +39,11 @@ class MujocoScene:
         self.data = mujoco.MjData(self.model)
         self.lock = threading.RLock()
         self._carry = 0.0
+        self.stamp: float | None = None  # the emulator clock's time of the current state (see advance)
         self.arms = {p.name: MujocoArmPlant(self, p.name, p.model, i == 0) for i, p in enumerate(spec.arms)}
         for name, arm in self.arms.items():
             arm.set_joint_positions((q0 or {}).get(name, arm.params.home))
+        self._publish()
         self._bottles = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"bottle/{b.name}")
                          for b in spec.bottles]  # fmt: skip
         mujoco.mj_forward(self.model, self.data)
@@ -75,12 +78,24 @@ class MujocoScene:
                 arm._apply()
             for _ in range(n):
                 mujoco.mj_step(self.model, self.data)
+            self._publish()
 
-    def advance(self, dt: float) -> None:
-        """Advance by *dt* seconds of simulated time, in whole steps (the remainder carries over)."""
-        steps, self._carry = divmod(self._carry + dt, self.model.opt.timestep)
-        if steps:
-            self.step(int(steps))
+    def advance(self, dt: float, now: float | None = None) -> None:
+        """Advance by *dt* seconds of simulated time, in whole steps (the remainder carries over); the state
+        then belongs to the emulator clock's *now*."""
+        steps, carry = divmod(self._carry + dt, self.model.opt.timestep)
+        with self.lock:
+            self._carry, self.stamp = carry, now
+            if steps:
+                self.step(int(steps))
+            else:
+                self._publish()
+
+    def _publish(self) -> None:
+        """Each arm's joint state as Python floats, for encoders read without waiting for a step (lock held)."""
+        qpos, qvel, carry, stamp = self.data.qpos, self.data.qvel, self._carry, self.stamp
+        for arm in self.arms.values():
+            arm._snapshot = arm._read_state(qpos, qvel) + (carry, stamp)
 
     def bottles_knocked(self) -> list[str]:
         """Names of the bottles tilted past 45° or moved off their spot (B of the reward, eq. 5)."""
@@ -140,10 +155,16 @@ class MujocoArmPlant(Plant):
                               for i in range(self.params.n)])  # fmt: skip
         self._tool = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{name}/tool")
         self._j2mp = j2mp(self.model)
+        self._motor_map = extrapolated_map(self._j2mp)
+        n = self.params.n  # the arm's joints are consecutive in qpos and qvel: slices, not fancy indexing
+        contiguous = bool(np.all(np.diff(self._qadr) == 1) and np.all(np.diff(self._dadr) == 1))
+        self._qslice = slice(int(self._qadr[0]), int(self._qadr[0]) + n) if contiguous else None
+        self._dslice = slice(int(self._dadr[0]), int(self._dadr[0]) + n) if contiguous else None
         self._coupled = np.abs(self._j2mp) > 0  # motor i moves joint j
         self._tau_joint = np.zeros(self.params.n)
         self._braked = np.ones(self.params.n, dtype=bool)  # pucks power up idle
         self._drives_clock = drives_clock
+        self._snapshot: tuple[list[float], list[float], float, float | None] = ([0.0] * n, [0.0] * n, 0.0, None)
         self._update_damping()
 
     # -- Plant ---------------------------------------------------------------------------------------
@@ -168,17 +189,27 @@ class MujocoArmPlant(Plant):
                 self._braked[motor] = on
                 self._update_damping()
 
-    def step(self, dt: float) -> None:
+    def step(self, dt: float, now: float | None = None) -> None:
         if self._drives_clock:
-            self.scene.advance(dt)
+            self.scene.advance(dt, now)
 
-    def motor_angles(self) -> Array:
-        """What the encoders read *now*: the last physics step's positions carried forward by the time
-        since that step (up to one timestep), so a request between steps is not answered with a sample
-        up to 1 ms old: a 2 ms control loop would read that jitter as ±50 % velocity noise."""
+    def motor_angles(self, ahead: float = 0.0) -> Array:
+        """What the encoders read *ahead* seconds after the scene was last advanced: the last physics step's
+        positions carried forward by the time since that step (the carry, under one timestep, plus *ahead*),
+        so a request between steps is not answered with a sample up to 1 ms old: a 2 ms control loop would
+        read that jitter as ±50 % velocity noise."""
         with self.scene.lock:
-            q = self.scene.data.qpos[self._qadr] + self.scene.data.qvel[self._dadr] * self.scene.carry
+            q = self.scene.data.qpos[self._qadr] + self.scene.data.qvel[self._dadr] * (self.scene.carry + ahead)
         return self._j2mp @ q
+
+    def motor_angle_list(self, at: float | None = None) -> list[float]:
+        q, qd, carry, stamp = self._snapshot  # replaced whole after each step: consistent without the lock
+        return self._motor_map(q, qd, carry + ahead_of(stamp, at))
+
+    def _read_state(self, qpos: np.ndarray, qvel: np.ndarray) -> tuple[list[float], list[float]]:
+        if self._qslice is not None:
+            return qpos[self._qslice].tolist(), qvel[self._dslice].tolist()
+        return qpos[self._qadr].tolist(), qvel[self._dadr].tolist()
 
     def joint_positions(self) -> Array:
         with self.scene.lock:
@@ -199,6 +230,7 @@ class MujocoArmPlant(Plant):
             self.scene.data.qpos[self._qadr] = q
             self.scene.data.qvel[self._dadr] = 0.0
             mujoco.mj_forward(self.scene.model, self.scene.data)
+            self.scene._publish()
 
     def joint_velocities(self) -> Array:
         with self.scene.lock:

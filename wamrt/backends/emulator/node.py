@@ -13,7 +13,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from wamrt.drivers.puck import frames
-from wamrt.drivers.puck.ids import Group, decode_id, reply_id
+from wamrt.drivers.puck.ids import Group, reply_id
 from wamrt.drivers.puck.properties import PropertyTable, PuckType, Stat, puck_type, table
 from wamrt.logs import RateLimitedLog
 
@@ -32,6 +32,7 @@ ERR_UNKNOWN_PROPERTY = 1
 ERR_READ_ONLY = 2
 ERR_MALFORMED = 3
 
+GROUP_PROPERTIES = frozenset({"GRPA", "GRPB", "GRPC"})  # which frames reach the node: the arm's routes
 READ_ONLY = frozenset({"VERS", "ROLE", "SN", "ID", "MECH", "TEMP", "PTEMP", "VBUS", "VLOGIC", "ILOGIC", "PEN"})
 
 
@@ -45,12 +46,14 @@ class EmulatedNode:
         self.node_id = node_id
         self.vers = vers
         self.role = role
-        self.stat = Stat.RESET
+        self._stat = Stat.RESET
         self.powered = True
         self.factory = dict(defaults)
         self.values = dict(defaults)
         self.eeprom = dict(defaults)
         self.errors = 0
+        self._table_key: tuple[int, int, int] | None = None
+        self._table: PropertyTable = table(PuckType.UNKNOWN)
         self._awake_at: float | None = None  # after SET STAT=2: silent until then
         self.getters: dict[str, Getter] = {
             "VERS": lambda: self.vers,
@@ -67,8 +70,21 @@ class EmulatedNode:
 
     # -- tables and membership ------------------------------------------------------------------
     @property
+    def stat(self) -> int:
+        return self._stat
+
+    @stat.setter
+    def stat(self, value: int) -> None:
+        self._stat = value
+        self._table_key = None  # the table follows STAT (monitor in the boot loader, main when READY)
+
+    @property
     def table(self) -> PropertyTable:
-        return table(puck_type(self.role, self.stat), self.vers)
+        """The table the node answers from now (its ROLE, STAT and VERS; looked up once per change)."""
+        key = (self.role, self._stat, self.vers)
+        if key != self._table_key:
+            self._table_key, self._table = key, table(puck_type(self.role, self._stat), self.vers)
+        return self._table
 
     @property
     def main_table(self) -> PropertyTable:
@@ -94,13 +110,13 @@ class EmulatedNode:
     # -- frames ------------------------------------------------------------------------------------
     def handle(self, now: float, can_id: int, data: bytes) -> list[Frame]:
         """React to a frame addressed to this node (or one of its groups); returns frames to send."""
-        if not self.listening(now):
+        if not self.powered or (self._awake_at is not None and not self.listening(now)):
             return []
         try:
-            if frames.is_get(data):
-                return self._get(frames.decode_get(data))
+            if len(data) == 1 and not data[0] & frames.SET_BIT:  # a GET (§3.1)
+                return self._get(data[0])
             if len(data) == 8:
-                return self.packed_torque(now, decode_id(can_id).target, data)
+                return self.packed_torque(now, can_id & 0x1F, data)
             prop, value = frames.decode_set(data)
             self._set(prop, value)
         except frames.FrameError as err:
@@ -110,6 +126,17 @@ class EmulatedNode:
     def overhear(self, now: float, can_id: int, data: bytes) -> list[Frame]:
         """A frame another emulated node sent to one of this node's groups."""
         return self.handle(now, can_id, data)
+
+    def overhear_many(self, now: float, batch: list[Frame]) -> None:
+        """Frames other nodes sent back to back to one of this node's groups (answers are not expected:
+        the arm's batched path only carries position replies, which nobody answers)."""
+        for can_id, data in batch:
+            for out in self.overhear(now, can_id, data):
+                self.arm.emit(self, *out)
+
+    def position_reply(self, data: bytes) -> Frame | None:
+        """This node's answer if *data* is a plain GET P it answers with a packed position, else None."""
+        return None
 
     def packed_torque(self, now: float, group: int, data: bytes) -> list[Frame]:
         return []
@@ -149,6 +176,8 @@ class EmulatedNode:
             self._error(ERR_READ_ONLY, f"node {self.node_id}: SET of read-only {name} = {value} ignored")
         else:
             self.values[name] = value
+            if name in GROUP_PROPERTIES:
+                self.arm.routes_changed()
 
     def _copy(self, pid: int, src: dict[str, int], dst: dict[str, int]) -> None:
         name = self.main_table.name(pid)
@@ -156,6 +185,8 @@ class EmulatedNode:
             self._error(ERR_UNKNOWN_PROPERTY, f"node {self.node_id}: SAVE/LOAD/DEF of unknown property {pid}")
             return
         dst[name] = src[name]
+        if dst is self.values and name in GROUP_PROPERTIES:
+            self.arm.routes_changed()
 
     def _set_stat(self, value: int) -> None:
         if value == Stat.READY and self.stat == Stat.RESET:
@@ -179,6 +210,7 @@ class EmulatedNode:
         self.powered = True
         self.stat = Stat.RESET
         self.values = dict(self.eeprom)
+        self.arm.routes_changed()
 
 
 def _wrap32(value: int) -> int:

@@ -15,8 +15,17 @@ from numpy.typing import NDArray
 
 from wamrt.drivers.puck.units import Model, dof, j2mp
 from wamrt.drivers.wam_params import HOME, JOINT_LOWER, JOINT_UPPER
+from wamrt.smallmat import extrapolated_map
 
 Array = NDArray[np.float64]
+MAX_AHEAD = 0.005  # s: encoders are never extrapolated further than this from the last step
+
+
+def ahead_of(stamp: float | None, at: float | None) -> float:
+    """How far to carry a state stamped *stamp* forward to *at*: 0 … MAX_AHEAD."""
+    if stamp is None or at is None:
+        return 0.0
+    return min(max(at - stamp, 0.0), MAX_AHEAD)
 
 # Rough joint-side inertia (reflected rotor inertia, §3.3, plus a share of the links) and damping.
 INERTIA = np.array([0.75, 0.85, 0.25, 0.2, 0.012, 0.012, 0.002])
@@ -36,12 +45,20 @@ class Plant(ABC):
         """Brake *motor* (a puck not in torque mode ties its phases together); no-op by default."""
 
     @abstractmethod
-    def step(self, dt: float) -> None:
-        """Advance the plant by *dt* seconds."""
+    def step(self, dt: float, now: float | None = None) -> None:
+        """Advance the plant by *dt* seconds; *now* is the emulator clock's time the new state belongs to
+        (what :meth:`motor_angle_list` extrapolates from)."""
 
     @abstractmethod
-    def motor_angles(self) -> Array:
-        """Motor angles [rad] (continuous, not wrapped)."""
+    def motor_angles(self, ahead: float = 0.0) -> Array:
+        """Motor angles [rad] (continuous, not wrapped), *ahead* seconds after the last step: the encoders
+        read between two steps, carried forward at the joints' speed (no step on the request's path)."""
+
+    def motor_angle_list(self, at: float | None = None) -> list[float]:
+        """What the encoders read at the emulator clock's time *at*: the last state carried forward from the
+        *now* of the last :meth:`step` (at most :data:`MAX_AHEAD`), as Python floats. Never waits for a
+        physics step in progress (the request path of a 2 ms cycle)."""
+        return [float(x) for x in self.motor_angles()]
 
     @abstractmethod
     def joint_positions(self) -> Array:
@@ -55,6 +72,7 @@ class JointDynamicsPlant(Plant):
         n = dof(model)
         self.model = model
         self._j2mp = j2mp(model)
+        self._motor_map = extrapolated_map(self._j2mp)
         self._inertia = INERTIA[:n].copy()
         self._damping = DAMPING[:n].copy()
         self._lower, self._upper = JOINT_LOWER[:n], JOINT_UPPER[:n]
@@ -63,12 +81,13 @@ class JointDynamicsPlant(Plant):
         self._tau_m = np.zeros(n)
         self._max_step = max_step
         self._lock = threading.Lock()
+        self._snapshot: tuple[list[float], list[float], float | None] = (self._q.tolist(), [0.0] * n, None)
 
     def set_motor_torques(self, tau: Array) -> None:
         with self._lock:
             self._tau_m = np.asarray(tau, dtype=float).copy()
 
-    def step(self, dt: float) -> None:
+    def step(self, dt: float, now: float | None = None) -> None:
         with self._lock:
             tau_j = self._j2mp.T @ self._tau_m  # τ_joint = j2mpᵀ τ_motor (§7.2)
             remaining = dt
@@ -81,10 +100,15 @@ class JointDynamicsPlant(Plant):
                     self._q = np.clip(self._q, self._lower, self._upper)
                     self._qd[hit] = 0.0
                 remaining -= h
+            self._snapshot = (self._q.tolist(), self._qd.tolist(), now)
 
-    def motor_angles(self) -> Array:
+    def motor_angles(self, ahead: float = 0.0) -> Array:
         with self._lock:
-            return self._j2mp @ self._q
+            return self._j2mp @ (self._q + self._qd * ahead if ahead > 0 else self._q)
+
+    def motor_angle_list(self, at: float | None = None) -> list[float]:
+        q, qd, stamp = self._snapshot  # replaced whole by each step: consistent without the lock
+        return self._motor_map(q, qd, ahead_of(stamp, at))
 
     def joint_positions(self) -> Array:
         with self._lock:

@@ -19,6 +19,8 @@ from wamrt.drivers.puck.properties import MotorMode, PuckType, Stat
 if TYPE_CHECKING:
     from wamrt.backends.emulator.arm import EmulatedArm
 
+_TWO_PI = 2 * math.pi
+
 
 class EmulatedPuck(EmulatedNode):
     kind = PuckType.MOTOR
@@ -27,13 +29,16 @@ class EmulatedPuck(EmulatedNode):
         super().__init__(arm, node_id, vers, role, motor_defaults(node_id, arm.model))
         self.motor = node_id - 1  # index into the plant's motors
         self._offset = 0  # P = raw counts + offset
+        self._position_reply_id = reply_id(node_id, Group.MOTOR_POSITION)
+        self._get_p_table: object = None
+        self._get_p_frame = b""
+        self._t_pid: int | None = None
         self.getters |= {"P": self._position, "MECH": self._mech}
         self.setters |= {"P": self._define_position, "MODE": self._set_mode, "T": self._set_torque}
 
     # -- position --------------------------------------------------------------------------------
     def _raw_counts(self) -> int:
-        angle = self.arm.motor_angle(self.motor)
-        return math.floor(angle * self.values["CTS"] / (2 * math.pi))
+        return math.floor(self.arm.motor_angle(self.motor) * self.values["CTS"] / _TWO_PI)
 
     def _position(self) -> int:
         return self._raw_counts() + self._offset
@@ -44,10 +49,31 @@ class EmulatedPuck(EmulatedNode):
     def _define_position(self, value: int) -> None:
         self._offset = value - self._raw_counts()
 
+    def position_reply(self, data: bytes) -> Frame | None:
+        """The 2 ms path: the packed position reply to a GET P while the puck is up; the same frame as the
+        general path's (:meth:`special_get`: ``encode_position(wrap_position(P))``, §5), written out."""
+        if self._stat != Stat.READY or not self.powered or self._awake_at is not None or data != self._get_p():
+            return None
+        counts = math.floor(self.arm.motor_angle(self.motor) * self.values["CTS"] / _TWO_PI) + self._offset
+        v = counts & 0x3FFFFF  # the 22-bit two's complement of P, the flag in bit 7 of byte 0
+        return self._position_reply_id, bytes((0x80 | (v >> 16), (v >> 8) & 0xFF, v & 0xFF))
+
+    def _torque_pid(self) -> int | None:
+        self._get_p()
+        return self._t_pid
+
+    def _get_p(self) -> bytes:
+        if self._table_key is None or self._get_p_table is not self._table:
+            table = self.table
+            pid = table.get("P")
+            self._get_p_table, self._get_p_frame = table, (b"" if pid is None else bytes((pid,)))
+            self._t_pid = table.get("T")
+        return self._get_p_frame
+
     def special_get(self, name: str) -> list[Frame] | None:
         if name == "P":  # always the packed format, always to group 3 (§3.5)
             counts = frames.wrap_position(self._position())
-            return [(reply_id(self.node_id, Group.MOTOR_POSITION), frames.encode_position(counts))]
+            return [(self._position_reply_id, frames.encode_position(counts))]
         return None
 
     # -- torque --------------------------------------------------------------------------------
@@ -73,8 +99,8 @@ class EmulatedPuck(EmulatedNode):
     def packed_torque(self, now: float, group: int, data: bytes) -> list[Frame]:
         if self.stat != Stat.READY or group != self.values["GRPB"]:
             return []
-        prop, slots = frames.decode_torques(data)
-        if prop != self.table.get("T"):
+        prop, slots = self.arm.decode_torques(data)
+        if prop != self._torque_pid():
             self._error(3, f"node {self.node_id}: packed frame for property {prop}, not T")
             return []
         slot = self.values["PIDX"]

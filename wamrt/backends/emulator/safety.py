@@ -59,7 +59,7 @@ class EmulatedSafetyModule(EmulatedNode):
         self.faults = Faults(other=Level.FAULT if self.estop_latched else Level.SAFE)
         self.heartbeat_timeout = heartbeat_timeout
         self.last_error: str | None = None
-        self._counts: dict[int, int] = {}
+        self._counts: dict[int, bytes] = {}  # the position replies of the current cycle, by puck
         self._last_sample: tuple[float, np.ndarray] | None = None
         self._last_position_at: float | None = None
         self._speed = 0.0
@@ -148,9 +148,24 @@ class EmulatedSafetyModule(EmulatedNode):
             return []
         return self.handle(now, can_id, data)
 
+    def overhear_many(self, now: float, batch: list[Frame]) -> None:
+        """The pucks' position replies to one GET P: what :meth:`overhear` does with each, in one pass."""
+        counts = self._counts
+        last = None
+        for can_id, data in batch:
+            if can_id & 0x1F != Group.MOTOR_POSITION or len(data) not in (3, 6):
+                self.overhear(now, can_id, data)
+                continue
+            last = (can_id >> 5) & 0x1F
+            counts[last] = data
+        if last is not None:
+            self._last_position_at = now
+            if last == self.arm.dof and len(counts) >= self.arm.dof:
+                self._position(now, last, counts[last])
+
     def packed_torque(self, now: float, group: int, data: bytes) -> list[Frame]:
         try:
-            _, slots = frames.decode_torques(data)
+            _, slots = self.arm.decode_torques(data)
         except frames.FrameError:
             return []
         self._torque_by_group[group] = max(abs(v) for v in slots)
@@ -163,21 +178,24 @@ class EmulatedSafetyModule(EmulatedNode):
         return []
 
     def _position(self, now: float, sender: int, data: bytes) -> None:
-        counts, _ = frames.decode_position(data)
-        self._counts[sender] = counts
+        self._counts[sender] = data  # decoded only when a speed sample is due
         self._last_position_at = now
         n = self.arm.dof
         if sender != n or len(self._counts) < n:
             return
-        q = self.arm.counts_to_joint(np.array([self._counts[i] for i in range(1, n + 1)]))
+        replies = [self._counts[i] for i in range(1, n + 1)]
         self._counts.clear()
         last = self._last_sample
-        if last is None or now - last[0] > 1.0:  # first sample, or polling resumed after a pause
-            self._last_sample = (now, q)
+        fresh = last is None or now - last[0] > 1.0  # first sample, or polling resumed after a pause
+        if not fresh and now - last[0] < SPEED_WINDOW_S:  # a window: cycle jitter must not look like speed
             return
-        if now - last[0] < SPEED_WINDOW_S:  # measure over a window: cycle jitter must not look like speed
+        try:
+            q = self.arm.counts_to_joint(np.array([frames.decode_position(r)[0] for r in replies], dtype=float))
+        except frames.FrameError:
             return
         self._last_sample = (now, q)
+        if fresh or last is None:
+            return
         self._speed = self._speed_between(last[1], q, now - last[0])
         self._check_speed(now)
 

@@ -51,6 +51,10 @@ class EmulatorOptions(msgspec.Struct, forbid_unknown_fields=True):
     wake_delay_s: Annotated[float, Meta(ge=0)] = 0.05
     start_in_estop: bool = False
     bus_limit: bool = True  # frames beyond 1 Mbit/s are delayed as on a real bus
+    # How far a frame may finish ahead of its wire time before it is held back: 1 ms (the default) lets an
+    # idle bus deliver at once; 0 is the strict model, every frame delivered at its transmit-complete time,
+    # as a real 1 Mbit/s bus would (GET P and seven replies ≈ 0.6 ms, two torque frames ≈ 0.2 ms more).
+    bus_slack_s: Annotated[float, Meta(ge=0, le=0.01)] = 1e-3
     log: str | None = None  # record all traffic (.log candump, .asc, .blf, ...)
     status_interval_s: Annotated[float, Meta(gt=0)] = 1.0
     # MuJoCo backend: the scene this arm is in, and which of its arms it is (dual: 1 or 2).
@@ -132,7 +136,7 @@ class EmulatorNode(Node):
         faults = (FaultInjection(o.inject_loss, o.inject_corrupt, o.inject_seed, delay=o.inject_delay,
                                  delay_s=o.inject_delay_s)
                   if o.inject_loss or o.inject_corrupt or o.inject_delay else None)  # fmt: skip
-        self.hub = CanHub(o.channel, limit=o.bus_limit, faults=faults)
+        self.hub = CanHub(o.channel, limit=o.bus_limit, slack=o.bus_slack_s, faults=faults)
         self.scene: MujocoScene | None = None
         self.arm = EmulatedArm(
             o.model,
@@ -162,7 +166,10 @@ class EmulatorNode(Node):
         o: EmulatorOptions = self.ctx.options  # type: ignore[assignment]
         if self.server is not None:
             await asyncio.to_thread(self.server.start)
-            self.link: HubLink | BusLink = HubLink(self.arm, self.hub, fifo_priority=o.fifo_priority)
+            # The host is another process: its torque frames advance the plant (on the server's thread, where
+            # they arrive anyway), the clock thread ticks every 2 ms for the safety checks and an idle bus.
+            self.arm.step_on_torques, self.arm.max_lag = True, 0.0015
+            self.link: HubLink | BusLink = HubLink(self.arm, self.hub, tick_period=2e-3, fifo_priority=o.fifo_priority)
             where = f"socketcand {o.host}:{self.server.port}"
         else:
             self.link = BusLink(self.arm, self.can_bus)  # type: ignore[arg-type]

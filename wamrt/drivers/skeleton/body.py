@@ -11,6 +11,7 @@ range 0.5–8 m; uint16 millimetres, 0 = no reading. Seeded and deterministic.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -19,6 +20,7 @@ import numpy as np
 from wamrt.messages import SkeletonFrame
 
 from .camera import DepthCamera
+from .tracker import median
 
 BASELINE_M = 0.075  # IR emitter to depth camera (LDDIS)
 SUBPIXEL = 8.0  # disparity steps per pixel
@@ -105,8 +107,85 @@ def primitives(joints: Mapping[str, np.ndarray], floor_y: float, shape: BodyShap
     return out
 
 
+Region = tuple[slice, slice]
+
+
+def depth_edges(z: np.ndarray, jump_m: float = 0.1) -> np.ndarray:
+    """Pixels beside a depth jump of more than *jump_m* to their right/left or upper/lower neighbour."""
+    edge = np.zeros(z.shape, dtype=bool)
+    jump_h = np.abs(np.diff(z, axis=1)) > jump_m
+    jump_v = np.abs(np.diff(z, axis=0)) > jump_m
+    edge[:, 1:] |= jump_h
+    edge[:, :-1] |= jump_h
+    edge[1:] |= jump_v
+    edge[:-1] |= jump_v
+    return edge
+
+
+def _grow(region: Region, by: int, shape: tuple[int, ...]) -> Region:
+    rows, cols = region
+    return (
+        slice(max(rows.start - by, 0), min(rows.stop + by, shape[0])),
+        slice(max(cols.start - by, 0), min(cols.stop + by, shape[1])),
+    )
+
+
+def _union(a: Region, b: Region) -> Region:
+    return (
+        slice(min(a[0].start, b[0].start), max(a[0].stop, b[0].stop)),
+        slice(min(a[1].start, b[1].start), max(a[1].stop, b[1].stop)),
+    )
+
+
+def _left_of(mask: np.ndarray, width: int) -> np.ndarray:
+    """Pixels with a *mask* pixel 1 to *width* columns to their right (spans doubled: log2(width) steps)."""
+    out = np.zeros_like(mask)
+    if width <= 0:
+        return out
+    out[:, :-1] = mask[:, 1:]
+    span = 1
+    while span < width:
+        step = min(span, width - span)
+        out[:, :-step] |= out[:, step:]  # numpy reads the old values of an overlapping operand
+        span += step
+    return out
+
+
+def _row_blocks(
+    shape: tuple[int, ...], region: Region | None, pixels: int = 32768
+) -> list[tuple[slice, Region | None]]:
+    """Blocks of whole rows of about *pixels* pixels, each with its part of *region* (None: none)."""
+    h, w = shape[0], shape[1]
+    step = max(1, pixels // w)
+    out: list[tuple[slice, Region | None]] = []
+    for r0 in range(0, h, step):
+        rows = slice(r0, min(r0 + step, h))
+        part = None
+        if region is not None and region[0].start < rows.stop and rows.start < region[0].stop:
+            part = (slice(max(rows.start, region[0].start), min(rows.stop, region[0].stop)), region[1])
+        out.append((rows, part))
+    return out
+
+
+def changed_region(z: np.ndarray, background: np.ndarray) -> Region | None:
+    """The bounding box of the pixels where *z* differs from *background* (None if nowhere)."""
+    changed = z != background
+    rows = np.flatnonzero(changed.any(axis=1))
+    if len(rows) == 0:
+        return None
+    cols = np.flatnonzero(changed[rows[0] : rows[-1] + 1].any(axis=0))
+    return slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1)
+
+
 class BodyRenderer:
-    """Renders depth frames of a posed body for *camera* in *scene*; ``seed`` fixes the sensor noise."""
+    """Renders depth frames of a posed body for *camera* in *scene*; ``seed`` fixes the sensor noise.
+
+    The room is static, so what depends on it alone is computed once: its depth, its disparity, its depth
+    edges. Per frame only the body's bounding box is ray-cast (each primitive in its own projected box, a
+    capsule's end spheres in theirs), edges and the emitter's shadow are recomputed there only, and the
+    per-pixel sensor noise and drop-outs are slices of pools drawn once (a random offset per frame). The
+    frame buffers are reused between frames (one renderer is for one thread at a time).
+    """
 
     def __init__(
         self,
@@ -120,12 +199,26 @@ class BodyRenderer:
         w, h = camera.width, camera.height
         self._a = ((np.arange(w) / w - 0.5) * camera.xz_factor).astype(np.float64)  # ray x per column (z = 1)
         self._b = ((0.5 - np.arange(h) / h) * camera.yz_factor).astype(np.float64)  # ray y per row
+        self._dd = self._a[None, :] * self._a[None, :] + self._b[:, None] * self._b[:, None] + 1.0  # |ray|²
         self._k = camera.fx * (640.0 / w) * BASELINE_M  # disparity in VGA pixels × depth (m), any resolution
         self._background = self._render_background()
+        sc = self.scene
+        with np.errstate(divide="ignore"):  # in 1/SUBPIXEL px (scaling by 8 is exact: the same roundings)
+            self._background_levels = (self._k / self._background) * SUBPIXEL
+        self._k_levels = np.float32(np.float32(self._k) * SUBPIXEL)  # disparity levels × depth
+        self._background_edges = depth_edges(self._background)
+        self._near_background = self._background - 0.3  # nearer than this: casts a shadow
         rng = np.random.default_rng([seed, 7])
         self._rng = rng
-        self._normal = rng.standard_normal(2 * w * h).astype(np.float32)
-        self._uniform = rng.random(2 * w * h).astype(np.float32)
+        normal = rng.standard_normal(2 * w * h).astype(np.float32)
+        uniform = rng.random(2 * w * h).astype(np.float32)
+        self._noise_levels = (sc.noise_px * normal) * SUBPIXEL  # disparity noise (1/SUBPIXEL px), float32
+        self._edge_lost = uniform < sc.edge_dropout  # per pixel: lost if at an edge
+        self._random_lost = uniform > 1.0 - sc.random_dropout  # per pixel: lost anyway
+        self._depth = np.empty((h, w), dtype=np.float32)  # frame buffers, reused
+        self._disp = np.empty((h, w), dtype=np.float32)
+        self._lost = np.empty((h, w), dtype=bool)
+        self._keep = np.empty((h, w), dtype=bool)
 
     # -- geometry ------------------------------------------------------------------------------------
 
@@ -148,17 +241,25 @@ class BodyRenderer:
         return depth.astype(np.float32)
 
     def _box(self, centre: np.ndarray, radius: float) -> tuple[int, int, int, int] | None:
+        """Rows and columns (v0, v1, u0, u1) of the pixels whose rays can meet a sphere, None if it is not
+        in front of the camera. Exact bounds plus a pixel: the rays (a, b, 1) that meet the sphere have a
+        between the tangent planes x = a·z, i.e. the roots of (cz² − r²)a² − 2·cx·cz·a + cx² − r², and b
+        likewise."""
         cam = self.camera
-        z = centre[2] - radius
-        if z < 0.1:
+        cx, cy, cz = float(centre[0]), float(centre[1]), float(centre[2])
+        if cz - radius < 0.1:
             return None
-        u = (centre[0] / (centre[2] * cam.xz_factor) + 0.5) * cam.width
-        v = (0.5 - centre[1] / (centre[2] * cam.yz_factor)) * cam.height
-        ru = 1.2 * radius * cam.fx / z + 2.0
-        rv = 1.2 * radius * cam.fy / z + 2.0
-        return int(np.floor(v - rv)), int(np.ceil(v + rv)) + 1, int(np.floor(u - ru)), int(np.ceil(u + ru)) + 1
+        q = cz * cz - radius * radius
+        ha = radius * math.sqrt(cx * cx + q) / q  # half the range of a
+        hb = radius * math.sqrt(cy * cy + q) / q
+        a0, b0 = cx * cz / q, cy * cz / q
+        u0 = ((a0 - ha) / cam.xz_factor + 0.5) * cam.width
+        u1 = ((a0 + ha) / cam.xz_factor + 0.5) * cam.width
+        v0 = (0.5 - (b0 + hb) / cam.yz_factor) * cam.height
+        v1 = (0.5 - (b0 - hb) / cam.yz_factor) * cam.height
+        return math.floor(v0) - 1, math.ceil(v1) + 2, math.floor(u0) - 1, math.ceil(u1) + 2
 
-    def _patch(self, boxes: list[tuple[int, int, int, int] | None]) -> tuple[slice, slice] | None:
+    def _patch(self, boxes: list[tuple[int, int, int, int] | None]) -> Region | None:
         if any(b is None for b in boxes):
             return None
         v0 = max(min(b[0] for b in boxes), 0)  # type: ignore[index]
@@ -169,117 +270,214 @@ class BodyRenderer:
             return None
         return slice(v0, v1), slice(u0, u1)
 
-    @staticmethod
-    def _sphere(a: np.ndarray, b: np.ndarray, dd: np.ndarray, c: np.ndarray, r: float) -> np.ndarray:
-        dc = a * c[0] + b * c[1] + c[2]
-        disc = dc * dc - dd * (c @ c - r * r)
-        with np.errstate(invalid="ignore"):
-            t = (dc - np.sqrt(disc)) / dd
-        return np.where(disc >= 0.0, t, np.inf)
+    def _rays(self, sl: Region) -> tuple[np.ndarray, np.ndarray]:
+        return self._a[sl[1]], self._b[sl[0]]
 
-    def _capsule(self, a, b, dd, p0: np.ndarray, p1: np.ndarray, r: float) -> np.ndarray:
+    def _sphere_into(self, depth: np.ndarray, sl: Region, c: np.ndarray, r: float) -> None:
+        """z-buffer a sphere into *depth* within *sl* (NaN where a ray misses: ``fmin`` keeps the depth)."""
+        a, b = self._rays(sl)
+        dd = self._dd[sl]
+        dc = np.add.outer(b * c[1], a * c[0])  # a·cx + b·cy, then + cz (the order of the plain formula)
+        dc += c[2]
+        disc = dc * dc
+        disc -= dd * (c @ c - r * r)
+        np.sqrt(disc, out=disc)
+        np.subtract(dc, disc, out=dc)
+        dc /= dd
+        np.fmin(depth[sl], dc, out=depth[sl], casting="unsafe")
+
+    def _cylinder_into(self, depth: np.ndarray, sl: Region, p0: np.ndarray, p1: np.ndarray, r: float) -> None:
+        """z-buffer the side of a capsule (the axis p0–p1, radius r) into *depth* within *sl*."""
         w = p1 - p0
-        length = float(np.linalg.norm(w))
-        best = np.minimum(self._sphere(a, b, dd, p0, r), self._sphere(a, b, dd, p1, r))
+        length = math.sqrt(float(w @ w))
         if length < 1e-6:
-            return best
+            return
         m = w / length
-        dm = a * m[0] + b * m[1] + m[2]
+        a, b = self._rays(sl)
+        dd = self._dd[sl]
         pm = float(p0 @ m)
         o = -p0 + pm * m  # ray origin (0) relative to p0, across the axis
-        od = a * o[0] + b * o[1] + o[2]
+        dm = np.add.outer(b * m[1], a * m[0])
+        dm += m[2]
+        od = np.add.outer(b * o[1], a * o[0])
+        od += o[2]
         qa = dd - dm * dm
-        disc = od * od - qa * (o @ o - r * r)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            t = (-od - np.sqrt(disc)) / qa
-        s = t * dm - pm
-        ok = (disc >= 0.0) & (qa > 1e-12) & (s >= 0.0) & (s <= length)
-        return np.minimum(best, np.where(ok, t, np.inf))
+        disc = od * od
+        disc -= qa * (float(o @ o) - r * r)
+        np.sqrt(disc, out=disc)
+        t = np.negative(od, out=od)
+        t -= disc
+        t /= qa
+        s = np.multiply(t, dm, out=dm)
+        s -= pm
+        ok = s >= 0.0
+        ok &= s <= length
+        ok &= qa > 1e-12
+        np.fmin(depth[sl], t, out=depth[sl], where=ok, casting="unsafe")
 
-    @staticmethod
-    def _ellipsoid(a, b, c: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    def _ellipsoid_into(self, depth: np.ndarray, sl: Region, c: np.ndarray, radii: np.ndarray) -> None:
+        a, b = self._rays(sl)
         ix, iy, iz = 1.0 / radii**2
-        dd = a * a * ix + b * b * iy + iz
-        dc = a * (c[0] * ix) + b * (c[1] * iy) + c[2] * iz
+        dd = np.add.outer(b * b * iy, a * a * ix)
+        dd += iz
+        dc = np.add.outer(b * (c[1] * iy), a * (c[0] * ix))
+        dc += c[2] * iz
         cc = float(c[0] ** 2 * ix + c[1] ** 2 * iy + c[2] ** 2 * iz)
-        disc = dc * dc - dd * (cc - 1.0)
-        with np.errstate(invalid="ignore"):
-            t = (dc - np.sqrt(disc)) / dd
-        return np.where(disc >= 0.0, t, np.inf)
+        disc = dc * dc
+        disc -= dd * (cc - 1.0)
+        np.sqrt(disc, out=disc)
+        np.subtract(dc, disc, out=dc)
+        dc /= dd
+        np.fmin(depth[sl], dc, out=depth[sl], casting="unsafe")
 
-    def render_metres(self, joints: SkeletonFrame | Mapping[str, object]) -> np.ndarray:
-        """Exact depth (float32 m, the z of the nearest surface) of the body in the scene, no sensor effects."""
+    def _draw(self, depth: np.ndarray, joints: SkeletonFrame | Mapping[str, object]) -> Region | None:
+        """z-buffer the body into *depth* (the background); returns the bounding box of what was drawn.
+
+        A capsule is its side plus its two end spheres, each in its own projected box. Of the spheres around
+        one joint (the upper arm's and the forearm's at the elbow, ...) only the largest is drawn: the smaller
+        ones lie inside it, never win the depth test, and the frame is the same without them.
+        """
         j = _joint_array(joints)
-        depth = self._background.copy()
+        region: Region | None = None
+        spheres: dict[tuple[float, ...], tuple[float, np.ndarray, Region | None]] = {}  # by centre
+        sides: list[tuple[np.ndarray, np.ndarray, float, Region]] = []
+        ellipsoids: list[tuple[np.ndarray, np.ndarray, Region]] = []
+
+        def sphere(c: np.ndarray, r: float, sl: Region | None) -> None:
+            key = tuple(c.tolist())
+            if key not in spheres or r > spheres[key][0]:
+                spheres[key] = (r, c, sl)
+
         for prim in primitives(j, -self.scene.camera_height, self.shape):
             if prim[0] == "capsule":
                 _, p0, p1, r = prim
-                sl = self._patch([self._box(p0, r), self._box(p1, r)])
+                box0, box1 = self._box(p0, r), self._box(p1, r)
+                sl = self._patch([box0, box1])
+                if sl is None:
+                    continue
+                sphere(p0, r, self._patch([box0]))
+                sphere(p1, r, self._patch([box1]))
+                sides.append((p0, p1, r, sl))
             else:
                 _, c, radii = prim
                 sl = self._patch([self._box(c, float(np.max(radii)))])
-            if sl is None:
-                continue
-            a = self._a[sl[1]][None, :]
-            b = self._b[sl[0]][:, None]
-            if prim[0] == "capsule":
-                t = self._capsule(a, b, a * a + b * b + 1.0, p0, p1, r)
-            else:
-                t = self._ellipsoid(a, b, c, radii)
-            np.minimum(depth[sl], t, out=depth[sl], casting="unsafe")
+                if sl is None:
+                    continue
+                ellipsoids.append((c, radii, sl))
+                if radii[0] == radii[1] == radii[2]:  # a sphere, drawn as an ellipsoid: it hides smaller ones
+                    sphere(c, float(radii[0]), None)
+            region = sl if region is None else _union(region, sl)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            for c, radii, sl in ellipsoids:
+                self._ellipsoid_into(depth, sl, c, radii)
+            for r, c, sl in spheres.values():
+                if sl is not None:
+                    self._sphere_into(depth, sl, c, r)
+            for p0, p1, r, sl in sides:
+                self._cylinder_into(depth, sl, p0, p1, r)
+        return region
+
+    def render_metres(self, joints: SkeletonFrame | Mapping[str, object]) -> np.ndarray:
+        """Exact depth (float32 m, the z of the nearest surface) of the body in the scene, no sensor effects."""
+        depth = self._background.copy()
+        self._draw(depth, joints)
         return depth
 
     # -- the sensor ----------------------------------------------------------------------------------
 
-    def _pool(self, pool: np.ndarray) -> np.ndarray:
+    def _offset(self) -> int:
+        """A random start into the noise and drop-out pools (one draw per pool and frame)."""
+        return int(self._rng.integers(0, self.camera.width * self.camera.height))
+
+    def _pool(self, pool: np.ndarray, k: int) -> np.ndarray:
         n = self.camera.width * self.camera.height
-        k = int(self._rng.integers(0, n))
         return pool[k : k + n].reshape(self.camera.height, self.camera.width)
 
-    def sensor(self, depth_m: np.ndarray) -> np.ndarray:
-        """Kinect-like reading (uint16 mm) of an exact depth image: noise, quantisation, drop-outs."""
+    def sensor(
+        self, depth_m: np.ndarray, region: Region | bool | None = True, *, out: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Kinect-like reading (uint16 mm) of an exact depth image: noise, quantisation, drop-outs.
+
+        *region*: the bounding box outside which *depth_m* equals the room (edges and the shadow are only
+        recomputed inside it); ``True`` finds it, ``None`` means the room alone. *out*: an H×W uint16 array
+        to write the frame to (else a new one).
+        """
         sc = self.scene
         z = np.asarray(depth_m, dtype=np.float32)
-        with np.errstate(divide="ignore"):
-            disp = self._k / z
-        disp += sc.noise_px * self._pool(self._normal)
-        q = np.round(disp * SUBPIXEL) / SUBPIXEL
-        with np.errstate(divide="ignore"):
-            out = self._k / q
-        lost = ~((out >= sc.min_range_m) & (out <= sc.max_range_m))
-        edge = np.zeros(z.shape, dtype=bool)
-        jump_h = np.abs(np.diff(z, axis=1)) > 0.1
-        jump_v = np.abs(np.diff(z, axis=0)) > 0.1
-        edge[:, 1:] |= jump_h
-        edge[:, :-1] |= jump_h
-        edge[1:] |= jump_v
-        edge[:-1] |= jump_v
-        u = self._pool(self._uniform)
-        lost |= edge & (u < sc.edge_dropout)
-        lost |= u > 1.0 - sc.random_dropout
-        if sc.shadow:
-            lost |= self._shadow(z)
-        mm = np.round(out * 1000.0)
-        mm[lost] = 0
-        return mm.astype(np.uint16)
+        if out is not None and (out.shape != z.shape or out.dtype != np.uint16):
+            raise ValueError(f"output array must be uint16 of shape {z.shape}, not {out.dtype} {out.shape}")
+        if region is True:
+            region = changed_region(z, self._background)
+        noise = self._pool(self._noise_levels, self._offset())
+        k = self._offset()
+        lost = self._lost  # edges (and a coin toss), random drop-outs, the shadow
+        np.copyto(lost, self._background_edges)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if region is not None:  # edges can differ from the room's within a pixel of the region only
+                inner, outer = _grow(region, 1, z.shape), _grow(region, 2, z.shape)
+                i0, j0 = inner[0].start - outer[0].start, inner[1].start - outer[1].start
+                rows, cols = inner[0].stop - inner[0].start, inner[1].stop - inner[1].start
+                lost[inner] = depth_edges(z[outer])[i0 : i0 + rows, j0 : j0 + cols]
+            lost &= self._pool(self._edge_lost, k)
+            lost |= self._pool(self._random_lost, k)
+            if sc.shadow and region is not None:
+                self._shadow_into(lost, z, region)
+            img = np.empty(z.shape, dtype=np.uint16) if out is None else out
+            for block in _row_blocks(z.shape, region):  # a block's intermediates stay in the CPU's cache
+                self._readings(z, noise, lost, img, *block)
+        return img
 
-    def _shadow(self, z: np.ndarray) -> np.ndarray:
+    def _readings(
+        self, z: np.ndarray, noise: np.ndarray, lost: np.ndarray, img: np.ndarray, rows: slice, body: Region | None
+    ) -> None:
+        """Noise, quantisation and range of the pixels in *rows* (*body*: the part of them the body may cover)."""
+        sc = self.scene
+        level = np.add(self._background_levels[rows], noise[rows], out=self._disp[rows])  # in 1/SUBPIXEL px
+        if body is not None:
+            np.divide(self._k_levels, z[body], out=self._disp[body])
+            self._disp[body] += noise[body]
+        np.rint(level, out=level)  # quantised
+        metres = np.divide(self._k_levels, level, out=level)
+        keep = np.greater_equal(metres, sc.min_range_m, out=self._keep[rows])
+        keep &= metres <= sc.max_range_m
+        np.greater(keep, lost[rows], out=keep)  # & not lost
+        mm = np.multiply(metres, 1000.0, out=metres)
+        np.rint(mm, out=mm)
+        np.copyto(img[rows], mm, casting="unsafe")  # lost pixels may hold anything here: zeroed next
+        img[rows] *= keep
+
+    def _shadow_into(self, lost: np.ndarray, z: np.ndarray, region: Region) -> None:
         """Background pixels the emitter cannot light: a band on the image's left of near objects."""
-        near = z < self._background - 0.3
+        rows, cols = region
+        near = z[region] < self._near_background[region]
         if not near.any():
-            return np.zeros_like(near)
-        z_near = float(np.median(z[near]))
-        z_far = float(np.median(self._background[near]))
-        width = round(float(self._k * (1.0 / z_near - 1.0 / z_far)))
-        shadow = np.zeros_like(near)
-        for k in range(1, max(width, 0) + 1):
-            shadow[:, :-k] |= near[:, k:]
-        return shadow & ~near
+            return
+        at = np.flatnonzero(near)  # in the region → in the frame (no copies of the region's strided rows)
+        line = at // near.shape[1]
+        at += (rows.start + line) * z.shape[1] + cols.start - line * near.shape[1]
+        z_near = median(np.take(z.ravel(), at))
+        z_far = median(np.take(self._background.ravel(), at))
+        width = max(round(float(self._k * (1.0 / z_near - 1.0 / z_far))), 0)
+        c0 = max(cols.start - width, 0)
+        band = np.zeros((rows.stop - rows.start, cols.stop - c0), dtype=bool)  # near, from c0 on
+        band[:, cols.start - c0 :] = near
+        shadow = _left_of(band, width)
+        shadow &= ~band
+        lost[rows, c0 : cols.stop] |= shadow
 
-    def render(self, joints: SkeletonFrame | Mapping[str, object]) -> np.ndarray:
-        """A depth frame (H×W uint16 mm) of the body posed by *joints*; mirrored if the camera mirrors."""
-        img = self.sensor(self.render_metres(joints))
-        return img[:, ::-1].copy() if self.camera.mirror else img
+    def render(self, joints: SkeletonFrame | Mapping[str, object], *, out: np.ndarray | None = None) -> np.ndarray:
+        """A depth frame (H×W uint16 mm) of the body posed by *joints*; mirrored if the camera mirrors. *out*:
+        an H×W uint16 array to write it to (else a new one)."""
+        depth = self._depth
+        np.copyto(depth, self._background)
+        region = self._draw(depth, joints)
+        if not self.camera.mirror:
+            return self.sensor(depth, region, out=out)
+        img = self.sensor(depth, region)[:, ::-1]
+        if out is None:
+            return img.copy()
+        np.copyto(out, img)
+        return out
 
 
 def render_depth(

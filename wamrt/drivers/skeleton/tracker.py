@@ -30,6 +30,56 @@ _FOUR = ndimage.generate_binary_structure(2, 1)
 _EIGHT = ndimage.generate_binary_structure(2, 2)
 
 
+# numpy's median and percentile partition the data several times and have a high fixed cost; these give the
+# same values with one partition (1-D arrays of finite values; anything else goes to numpy).
+
+
+def median(x: np.ndarray) -> float:
+    """``float(np.median(x))`` of a 1-D array."""
+    n = len(x)
+    if n == 0 or (x.dtype.kind == "f" and not bool(np.isfinite(x).all())):
+        return float(np.median(x))
+    h = n // 2
+    part = np.partition(x, h)
+    upper = part[h]
+    if n % 2:
+        return float(upper)
+    lower = part[:h].max()
+    if x.dtype.kind == "f":
+        return float((lower + upper) / 2)  # in the array's precision, like np.mean
+    return (float(lower) + float(upper)) / 2.0
+
+
+def _percentile(x: np.ndarray, q: float) -> float:
+    """``float(np.percentile(x, q))`` (the default linear interpolation) of a 1-D float array."""
+    n = len(x)
+    if n == 0 or not bool(np.isfinite(x).all()):
+        return float(np.percentile(x, q))
+    at = (n - 1) * (q / 100)
+    if at >= n - 1:
+        return float(x.max())
+    k = math.floor(at)
+    part = np.partition(x, k)
+    a, b = part[k], part[k + 1 :].min()
+    t = at - k
+    diff = b - a
+    return float(b - diff * (1 - t)) if t >= 0.5 else float(a + diff * t)  # numpy's _lerp
+
+
+def _nonzero(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.nonzero`` of a 2-D mask (numpy's 1-D path is several times faster)."""
+    flat = np.flatnonzero(mask)
+    rows = flat // mask.shape[1]
+    return rows, flat - rows * mask.shape[1]
+
+
+def _select(mask: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``values[mask]`` for a boolean *mask* over *values*' first axis (or all of a same-shape mask)."""
+    if mask.ndim > 1:
+        return np.compress(mask.ravel(), values.ravel())
+    return np.compress(mask, values, axis=0)
+
+
 @dataclass
 class RaiseDetector:
     """Right hand above the head for ``hold_s`` → ``right_hand_raised``; back below ``down_m`` (or lost) for
@@ -176,7 +226,10 @@ class HandTracker:
     def _user_mask(self, z: np.ndarray) -> tuple[np.ndarray, int]:
         cfg = self.config
         valid = (z > cfg.near_m) & (z < cfg.far_m)
-        thr = cfg.jump_m * np.maximum(z, 1.0) ** 2 * self.step
+        thr = np.maximum(z, 1.0)
+        np.square(thr, out=thr)
+        thr *= cfg.jump_m
+        thr *= self.step
         cut = np.zeros_like(valid)
         # a jump between two readings separates objects; a missing reading next to one does not
         dh = (np.abs(np.diff(z, axis=1)) > np.minimum(thr[:, 1:], thr[:, :-1])) & valid[:, 1:] & valid[:, :-1]
@@ -185,10 +238,11 @@ class HandTracker:
         cut[:, :-1] |= dh
         cut[1:] |= dv
         cut[:-1] |= dv
-        labels, count = ndimage.label(valid & ~cut, structure=_FOUR)
+        labels = np.empty(z.shape, dtype=np.intp)  # what bincount takes, no conversion
+        count = ndimage.label(valid & ~cut, structure=_FOUR, output=labels)
         if count == 0:
             return np.zeros_like(valid), 0
-        area = np.bincount(labels.ravel(), weights=(z * z).ravel(), minlength=count + 1) * self._pixel_area
+        area = np.bincount(labels.ravel(), weights=np.square(z).ravel(), minlength=count + 1) * self._pixel_area
         area[0] = 0.0
         if self._torso_px is not None:
             prev = labels[self._torso_px]
@@ -206,9 +260,9 @@ class HandTracker:
         grown[:, :-1] |= user[:, 1:]
         grown &= valid & ~user
         if grown.any():
-            zm = float(np.median(z[user]))
+            zm = median(_select(user, z))
             user |= grown & (z < zm + 0.3)
-        return user, int(user.sum())
+        return user, int(np.count_nonzero(user))
 
     def _with_floating_parts(
         self, labels: np.ndarray, count: int, best: int, area: np.ndarray, z: np.ndarray
@@ -228,12 +282,12 @@ class HandTracker:
         mean_r = np.bincount(lab, weights=self._rows[pick], minlength=count + 1) / n
         mean_c = np.bincount(lab, weights=self._cols[pick], minlength=count + 1) / n
         mean_z = np.bincount(lab, weights=z.ravel()[pick], minlength=count + 1) / n
-        ur, uc = np.nonzero(user)
-        z_user = float(np.median(z[user]))
+        ur, uc = _nonzero(user)
+        z_user = median(_select(user, z))
         reach = 0.4 * (self.camera.fx / self.step) / z_user  # pixels around the user's outline
         near = (
             sized & (mean_z < z_user - 0.1) & (mean_z > z_user - 1.0)
-            & (mean_r >= ur.min() - reach) & (mean_r <= np.median(ur))
+            & (mean_r >= ur.min() - reach) & (mean_r <= median(ur))
             & (mean_c >= uc.min() - reach) & (mean_c <= uc.max() + reach)
         )  # fmt: skip
         near[0] = near[best] = False
@@ -253,14 +307,16 @@ class HandTracker:
         if self.camera.mirror:
             img = img[:, ::-1]
         s = self.step
-        z = img[::s, ::s].astype(np.float64) * 1e-3
+        z = np.multiply(img[::s, ::s], 1e-3)  # float64 m
         user, count = self._user_mask(z)
         joints: dict[str, SkeletonJoint] = {}
         candidates: list[Candidate] = []
         head_top, found = None, False
         if count:
-            rows, cols = np.nonzero(user)
-            zu = z[rows, cols]
+            flat = np.flatnonzero(user)
+            rows = flat // user.shape[1]
+            cols = flat - rows * user.shape[1]
+            zu = z.ravel()[flat]
             pts = np.stack([self._px[cols] * zu, self._py[rows] * zu, zu], axis=-1)
             head_top, found = self._body(pts, rows, cols)
             if found:
@@ -293,30 +349,33 @@ class HandTracker:
     def _body(self, pts: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> tuple[float, bool]:
         """Torso and head from the user's points; returns (head top y, ok)."""
         x, y, zz = pts[:, 0], pts[:, 1], pts[:, 2]
-        top = float(np.percentile(y, 99.5))
+        top = _percentile(y, 99.5)
         # body plane: the farther half of the upper body is the trunk
         upper = y > top - 0.9
-        if upper.sum() < 20:
+        if np.count_nonzero(upper) < 20:
             return top, False
-        z_body = float(np.percentile(zz[upper], 65))
+        z_body = _percentile(_select(upper, zz), 65)
         plane = np.abs(zz - z_body) < 0.18
-        x_c = float(np.median(x[plane & upper]))
+        x_c = median(_select(plane & upper, x))
         band = plane & (np.abs(x - x_c) < 0.1)
-        if band.sum() < 10:
+        if np.count_nonzero(band) < 10:
             return top, False
         # head top: a high percentile of per-column tops of the body-plane band
         bc = cols[band]
         col_top = np.full(bc.max() + 1, -np.inf)
         np.maximum.at(col_top, bc, y[band])
         tops = col_top[np.isfinite(col_top)]
-        head_top = float(np.percentile(tops, 75))
+        head_top = _percentile(tops, 75)
         head_sel = band & (y > head_top - 0.2) & (y <= head_top + 0.02)
-        if head_sel.sum() < 5:
+        if np.count_nonzero(head_sel) < 5:
             return head_top, False
         cfg = self.config
-        head = np.array([np.median(x[head_sel]), head_top - cfg.head_drop_m, np.median(zz[head_sel]) + 0.06])
+        head = np.array(
+            [median(_select(head_sel, x)), head_top - cfg.head_drop_m, median(_select(head_sel, zz)) + 0.06]
+        )
         trunk = plane & (np.abs(x - x_c) < 0.2) & (y < head_top - 0.3) & (y > head_top - 0.8)
-        tz = float(np.median(zz[trunk])) if trunk.sum() > 10 else z_body
+        in_trunk = np.count_nonzero(trunk) > 10
+        tz = median(_select(trunk, zz)) if in_trunk else z_body
         torso = np.array([x_c, head_top - cfg.torso_drop_m, tz + 0.08])
         a = cfg.head_alpha
         if self._head is None or np.linalg.norm(head - self._head) > 0.3:
@@ -326,8 +385,8 @@ class HandTracker:
             self._head = self._head + a * (head - self._head)
             self._torso = self._torso + a * (torso - self._torso)
         self._z_trunk = tz
-        iv = int(np.clip(np.median(rows[trunk]) if trunk.sum() > 10 else np.median(rows), 0, len(self._v) - 1))
-        iu = int(np.clip(np.median(cols[trunk]) if trunk.sum() > 10 else np.median(cols), 0, len(self._u) - 1))
+        iv = int(np.clip(median(_select(trunk, rows)) if in_trunk else median(rows), 0, len(self._v) - 1))
+        iu = int(np.clip(median(_select(trunk, cols)) if in_trunk else median(cols), 0, len(self._u) - 1))
         self._torso_px = (iv, iu)
         return head_top, True
 
@@ -339,21 +398,22 @@ class HandTracker:
         sel = front | raised
         if not sel.any():
             return []
-        r, c = rows[sel], cols[sel]
+        r, c = _select(sel, rows), _select(sel, cols)
         r0, c0 = r.min(), c.min()
         grid = np.zeros((r.max() - r0 + 1, c.max() - c0 + 1), dtype=bool)
         grid[r - r0, c - c0] = True
         labels, n = ndimage.label(grid, structure=_EIGHT)
         lab = labels[r - r0, c - c0]
-        p = pts[sel]
-        up = raised[sel]
+        p = _select(sel, pts)
+        up = _select(sel, raised)
         area = np.bincount(lab, weights=p[:, 2] ** 2, minlength=n + 1) * self._pixel_area
         out: list[Candidate] = []
         for k in np.argsort(area)[::-1][:3]:
             if k == 0 or area[k] < cfg.min_hand_area_m2:
                 continue
-            q = p[lab == k]
-            is_up = bool(up[lab == k].sum() * self._pixel_area * 4.0 >= cfg.min_hand_area_m2)
+            mine = lab == k
+            q = _select(mine, p)
+            is_up = bool(np.count_nonzero(up & mine) * self._pixel_area * 4.0 >= cfg.min_hand_area_m2)
             out.append(Candidate(self._refine(q, is_up), is_up, float(area[k])))
         return self._dedupe(out)[:2]
 
@@ -375,7 +435,7 @@ class HandTracker:
             seed = q[np.argmin(q[:, 2])] + np.array([0.0, 0.0, r])
         c = seed
         for _ in range(4):
-            near = q[np.linalg.norm(q - c, axis=1) < self.config.window_m]
+            near = _select(np.linalg.norm(q - c, axis=1) < self.config.window_m, q)
             if len(near) < 3:
                 break
             m = near.mean(axis=0)

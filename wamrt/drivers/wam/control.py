@@ -7,11 +7,16 @@ plus gravity compensation (:func:`joint_torques`). Moves to a joint pose use a t
 (:func:`trapezoid`, :func:`sample`). No hidden state: every function takes its state and returns the new
 one. Per-joint arrays have length n (7, or 4 for wam4) and broadcast over leading dimensions. The WAM's
 numbers come from :mod:`wamrt.drivers.wam_params`; the libbarrett gains, which it lacks, are defined here.
+
+The numpy functions are the reference. The ``*_floats`` functions are their one-pose forms over Python
+floats, for the 2 ms loop: the same arithmetic in the same order (so the same results, to rounding), about
+ten times cheaper than numpy for 7 joints, where numpy's per-call overhead is all the cost.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -167,6 +172,74 @@ def attractor_step(
     return p_new, np.where(p_new != p_free, 0.0, pd_new)
 
 
+def attractor_step_floats(
+    p: Sequence[float],
+    pd: Sequence[float],
+    goal: Sequence[float],
+    dt: float,
+    kp: float,
+    vmax: float,
+    amax: float | None,
+    lower: Sequence[float],
+    upper: Sequence[float],
+) -> tuple[list[float], list[float]]:
+    """:func:`attractor_step` of one pose in Python floats (eq. 1): scalar *kp*, *vmax*, *amax*, critical
+    damping ``Kd = 2·√Kp − dt·Kp``, soft limits *lower*/*upper* per joint. Returns the new ``(p, ṗ)``.
+
+    Every sequence has n entries (not checked: this runs every 2 ms; a short one raises IndexError).
+    Indexed loops over preallocated lists: about a fifth cheaper than ``zip`` and ``append`` here."""
+    n = len(p)
+    kd = 2.0 * math.sqrt(kp) - dt * kp
+    sqrt = math.sqrt
+    h = 0.0 if amax is None else 0.5 * amax * dt  # braking distance term, as in attractor_step
+    p_new = [0.0] * n
+    pd_new = [0.0] * n
+    for i in range(n):
+        pi, vi = p[i], pd[i]
+        e = goal[i] - pi
+        acc = kp * e - kd * vi  # eq. 1
+        vlim = vmax
+        if amax is not None:
+            if acc < -amax:
+                acc = -amax
+            elif acc > amax:
+                acc = amax
+            ae = e if e >= 0.0 else -e  # |e| without a call
+            brake = sqrt(h * h + 2.0 * amax * ae) - h  # from this speed it can still stop at the goal
+            land = ae / dt  # ... and this one does not pass the goal in one step
+            cap = brake if brake < land else land
+            if cap < vlim:
+                vlim = cap
+        v = vi + dt * acc
+        if v < -vlim:
+            v = -vlim
+        elif v > vlim:
+            v = vlim
+        free = pi + dt * v
+        lo, hi = lower[i], upper[i]
+        if pi < lo:  # a joint outside the limits may only move back in
+            lo = pi
+        if pi > hi:
+            hi = pi
+        if free < lo:  # clipped: stopped at the limit (ṗ stays 0)
+            p_new[i] = lo
+        elif free > hi:
+            p_new[i] = hi
+        else:
+            p_new[i], pd_new[i] = free, v
+    return p_new, pd_new
+
+
+def max_abs_difference(a: Sequence[float], b: Sequence[float]) -> float:
+    """``max |a_i − b_i|`` of two equal-length float sequences (0 for empty ones)."""
+    worst = 0.0
+    for x, y in zip(a, b, strict=True):
+        d = x - y if x > y else y - x
+        if d > worst:
+            worst = d
+    return worst
+
+
 # ------------------------------------------------------------------------------------------- torques
 
 
@@ -194,6 +267,84 @@ def joint_torques(
     tau = gravity + pd_c
     tau_c = np.clip(tau, -tl, tl)
     return tau_c, np.asarray((pd_c != pd) | (tau_c != tau))
+
+
+def joint_torques_floats(
+    q: Sequence[float],
+    qd: Sequence[float],
+    q_ref: Sequence[float],
+    qd_ref: Sequence[float],
+    kp: Sequence[float],
+    kd: Sequence[float],
+    pd_limit: Sequence[float],
+    torque_limit: Sequence[float],
+    gravity: Sequence[float],
+) -> tuple[list[float], list[bool]]:
+    """:func:`joint_torques` of one pose in Python floats: gravity + PD, the PD clamped to *pd_limit*
+    (control_signal_limit), the total to *torque_limit*. Returns ``(tau, saturated)``. Every sequence
+    has n = ``len(q)`` entries (not checked, as in :func:`attractor_step_floats`)."""
+    n = len(q)
+    tau_out = [0.0] * n
+    saturated = [False] * n
+    for i in range(n):
+        pd = kp[i] * (q_ref[i] - q[i]) + kd[i] * (qd_ref[i] - qd[i])
+        lim = pd_limit[i]
+        clamped = True
+        if pd < -lim:
+            pd = -lim
+        elif pd > lim:
+            pd = lim
+        else:
+            clamped = False
+        tau = gravity[i] + pd
+        tl = torque_limit[i]
+        if tau < -tl:
+            tau, clamped = -tl, True
+        elif tau > tl:
+            tau, clamped = tl, True
+        tau_out[i] = tau
+        saturated[i] = clamped
+    return tau_out, saturated
+
+
+# ------------------------------------------------------------------------------ Cartesian speed limit
+
+
+def elbow_speed(points0: Sequence[float], points1: Sequence[float], dt: float) -> float:
+    """Speed [m/s] of the faster of the elbow and the point beyond it between two poses *dt* s apart; each
+    pose's points as six floats ``(elbow x, y, z, beyond x, y, z)`` (:func:`kinematics.elbow_points`)."""
+    ex0, ey0, ez0, bx0, by0, bz0 = points0
+    ex1, ey1, ez1, bx1, by1, bz1 = points1
+    elbow = math.hypot(ex1 - ex0, ey1 - ey0, ez1 - ez0)
+    beyond = math.hypot(bx1 - bx0, by1 - by0, bz1 - bz0)
+    return (elbow if elbow > beyond else beyond) / dt
+
+
+def elbow_levers(dh: Sequence[Sequence[float]], beyond: float) -> list[float]:
+    """Upper bounds [m], over every pose, of the distance of the elbow and of the point *beyond* it from the
+    axes of J1..J4, from the first four DH rows ``(a, α, d)``: axis i passes through frame i−1's origin, and
+    the links from there out are ``√(a² + d²)`` long each, plus *beyond* for the second point."""
+    links = [math.hypot(row[0], row[2]) for row in dh[:4]]
+    return [sum(links[i:3]) + links[3] + beyond for i in range(4)]
+
+
+def elbow_step_bound(prev: Sequence[float], ref: Sequence[float], levers: Sequence[float]) -> float:
+    """An upper bound [m] of how far the elbow points move from *prev* to *ref*: ``Σ |Δq_i|·r_i``, J1..J4.
+
+    Along the straight joint path each point moves at ``|Σ (z_i × (p − o_i))·q̇_i| ≤ Σ |q̇_i|·r_i``, so the
+    distance between its ends is at most that: below ``cartesian_vmax·dt`` the exact check cannot cap."""
+    bound = 0.0
+    for i in range(4):
+        d = ref[i] - prev[i]
+        bound += (d if d >= 0.0 else -d) * levers[i]
+    return bound
+
+
+def scale_step(
+    prev: Sequence[float], ref: Sequence[float], ref_d: Sequence[float], s: float
+) -> tuple[list[float], list[float]]:
+    """A reference step shrunk by *s* ∈ (0, 1]: ``(prev + s·(ref − prev), s·ref_d)``."""
+    return [p + s * (r - p) for p, r in zip(prev, ref, strict=True)], [s * v for v in ref_d]
 
 
 # ----------------------------------------------------------------------------------------- workspace
@@ -333,6 +484,25 @@ def sample(profile: Profile, t: ArrayLike) -> tuple[Array, Array]:
     dq = profile.q1 - profile.q0
     q = np.where((t >= total)[..., None], profile.q1, profile.q0 + s[..., None] * dq)  # q1 exactly at the end
     return q, sd[..., None] * dq
+
+
+def sample_floats(profile: Profile, t: float) -> tuple[list[float], list[float]]:
+    """:func:`sample` at one time *t*, in Python floats: ``(q, q̇)`` as lists of n."""
+    a, ta, total, vp = profile.accel, profile.t_acc, profile.duration, profile.peak_rate
+    tc = 0.0 if t < 0.0 else (total if t > total else t)
+    rest = total - tc
+    if tc < ta:
+        s, sd = 0.5 * a * tc**2, a * tc
+    elif tc <= total - ta:
+        s, sd = 0.5 * a * ta**2 + vp * (tc - ta), vp
+    else:
+        s, sd = 1.0 - 0.5 * a * rest**2, a * rest
+    if t <= 0.0 or t >= total:
+        sd = 0.0
+    q0, q1 = profile.q0.tolist(), profile.q1.tolist()
+    dq = [b - c for b, c in zip(q1, q0, strict=True)]
+    q = q1 if t >= total else [c + s * d for c, d in zip(q0, dq, strict=True)]  # q1 exactly at the end
+    return q, [sd * d for d in dq]
 
 
 # ------------------------------------------------------------------------------------------ staleness

@@ -7,7 +7,15 @@ part clamped to control_signal_limit and the total to the joint torque limits
 (:func:`~wamrt.drivers.wam.control.joint_torques`). While the safety module is not active, the reference
 tracks the measured position, so activation holds the arm where it is.
 
-Commands come from other threads (zenoh callbacks, the node); the loop thread calls :meth:`update`.
+Two implementations of one control law, picked by ``dynamics=``: ``"mujoco"`` (the default) takes gravity
+and the elbow points from :class:`~wamrt.drivers.dynamics.ArmDynamics` and runs the per-joint arithmetic
+over Python floats (``control.*_floats``), reusing the previous reference's elbow points; ``"reference"``
+is the numpy code of :mod:`~wamrt.drivers.wam.control` and :mod:`~wamrt.drivers.kinematics`, which the
+first must match (to 1e-9, ``docs/dynamics.md``); any other :class:`~wamrt.drivers.dynamics.Dynamics`
+object runs the fast law on that object's gravity and elbow points.
+
+Commands come from other threads (zenoh callbacks, the node); the loop thread calls :meth:`update`. The
+dynamics object (its MjData) is the loop thread's alone: :meth:`set_point` solves IK with numpy.
 """
 
 from __future__ import annotations
@@ -19,12 +27,15 @@ from typing import Literal
 
 import numpy as np
 
+from wamrt.drivers.dynamics import ArmDynamics, Dynamics, DynamicsChoice, ReferenceDynamics
 from wamrt.drivers.kinematics import elbow_points, gravity_torques
 from wamrt.drivers.puck.units import Model
 from wamrt.drivers.wam import control
-from wamrt.drivers.wam_params import arm_params
+from wamrt.drivers.wam_params import TORQUE_LIMIT, arm_params
 
 Mode = Literal["hold", "follow", "move"]
+JointVector = np.ndarray | list[float]  # the fast law keeps its reference as lists of floats
+CAP_FREE = 1.0 - 1e-9  # below this fraction of the cap, the bound on the elbow points' step skips the check
 
 
 @dataclass
@@ -35,6 +46,11 @@ class TargetReport:
 
 
 class ArmController:
+    """The arm's control law and its state. ``dynamics``: ``"mujoco"`` (the default: the fast law on an
+    :class:`~wamrt.drivers.dynamics.ArmDynamics` of its own, used by :meth:`update` only), ``"reference"``
+    (the numpy code) or any object with the four :class:`~wamrt.drivers.dynamics.Dynamics` methods (the
+    fast law on its gravity and elbow points); ``fast`` says which law :meth:`update` runs."""
+
     def __init__(
         self,
         model: Model = "wam7w",
@@ -48,6 +64,7 @@ class ArmController:
         # 0.5 rad/s and 0.5 rad/s² (a big move passes the shoulder singularity at J2 = 0 on its way to the table)
         workspace: control.Workspace = control.TABLE_WORKSPACE,
         clock=time.monotonic,  # type: ignore[no-untyped-def]
+        dynamics: DynamicsChoice | Dynamics = "mujoco",
     ) -> None:
         self.model = model
         self.gains = gains or control.Gains.for_model(model)
@@ -62,15 +79,32 @@ class ArmController:
         self._clock = clock
         self._lock = threading.Lock()
         self.mode: Mode = "hold"
-        self._ref: np.ndarray | None = None
-        self._ref_d: np.ndarray | None = None
+        self._ref: JointVector | None = None
+        self._ref_d: JointVector | None = None
         self._goal: np.ndarray | None = None
         self._target_stamp: float | None = None
         self._profile: control.Profile | None = None
         self._profile_t0 = 0.0
         self.stale = False
-        self.saturated = np.zeros(len(self.home), dtype=bool)
+        self._saturated: np.ndarray | list[bool] = np.zeros(len(self.home), dtype=bool)
         self.last_q: np.ndarray | None = None
+        self.dynamics: Dynamics
+        if isinstance(dynamics, str):
+            if dynamics not in ("mujoco", "reference"):
+                raise ValueError(f"dynamics must be 'mujoco', 'reference' or a Dynamics object, not {dynamics!r}")
+            self.dynamics = ArmDynamics(model) if dynamics == "mujoco" else ReferenceDynamics(model)
+        else:
+            self.dynamics = dynamics
+        self.fast = not (isinstance(dynamics, str) and dynamics == "reference")  # update(): the fast law?
+        if isinstance(self.dynamics, ArmDynamics):  # its list-returning forms save an array per call
+            self._gravity_floats, self._elbow_floats = self.dynamics.gravity_floats, self.dynamics.elbow_floats
+        else:
+            self._gravity_floats, self._elbow_floats = self._gravity_floats_of, self._elbow_floats_of
+        self._prev_points: tuple[list[float], list[float]] | None = None  # (a reference, its elbow points)
+        beyond = getattr(self.dynamics, "beyond", None)  # without it, no bound: every step is checked
+        self._levers = None if beyond is None else control.elbow_levers(arm_params(model).dh.tolist(), beyond)
+        self._law_for: tuple[control.Gains, tuple[np.ndarray, np.ndarray]] | None = None
+        self._law: tuple[list[float], ...] = ()
 
     # -- commands (any thread) -------------------------------------------------------------------
     def set_point(self, point: np.ndarray) -> TargetReport:
@@ -109,20 +143,31 @@ class ArmController:
 
     # -- the loop (its thread) --------------------------------------------------------------------
     def update(self, q: np.ndarray, qd: np.ndarray, dt: float, active: bool) -> np.ndarray:
+        """Joint torques [N·m] for this cycle: a new array, which the caller may keep."""
+        if self.fast:
+            return self._update_fast(q, qd, dt, active)
         gravity = gravity_torques(q, self.model)
         with self._lock:
-            self.last_q = q
-            if not active or self._ref is None:  # no windup: the reference sits on the arm
-                self._ref, self._ref_d = q.copy(), np.zeros_like(q)
-                if not active:
-                    self._goal = None
-                    self._profile = None
-                    self.mode = "hold"
-                    return gravity
+            if self._follow_arm(q, active):
+                return gravity
             ref, ref_d = self._next_reference(q, dt)
             self._ref, self._ref_d = ref, ref_d
         tau, self.saturated = control.joint_torques(q, qd, ref, ref_d, self.gains, gravity)
         return tau
+
+    def _follow_arm(self, q: np.ndarray, active: bool) -> bool:
+        """Both laws' first step (lock held): note the arm's pose, and put the reference on it while the arm
+        is not active or has no reference yet (no windup; activation holds where the arm is). True while
+        inactive: the cycle's torque is then gravity alone."""
+        self.last_q = q
+        if not active or self._ref is None:
+            self._ref, self._ref_d = q.copy(), np.zeros_like(q)
+            if not active:
+                self._goal = None
+                self._profile = None
+                self.mode = "hold"
+                return True
+        return False
 
     def _next_reference(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         assert self._ref is not None and self._ref_d is not None
@@ -163,6 +208,101 @@ class ArmController:
         s = self.cartesian_vmax / speed
         return prev + s * (ref - prev), s * ref_d
 
+    # -- the fast law: the steps of update(), _next_reference() and _limit_cartesian_speed() in floats ------
+    # Its reference and rate are lists of floats in _ref / _ref_d (ndarrays where the other code put them:
+    # activation, hold()); every writer replaces them, none mutates them in place.
+    def _update_fast(self, q: np.ndarray, qd: np.ndarray, dt: float, active: bool) -> np.ndarray:
+        gravity = self._gravity_floats(q)
+        with self._lock:
+            if self._follow_arm(q, active):
+                return np.array(gravity)
+            kp, kd, pd_limit, torque_limit, lower, upper = self._law_constants()
+            ref, ref_d = self._next_reference_fast(dt, lower, upper)
+            self._ref, self._ref_d = ref, ref_d  # lists: see above
+        tau, saturated = control.joint_torques_floats(
+            q.tolist(), qd.tolist(), ref, ref_d, kp, kd, pd_limit, torque_limit, gravity
+        )
+        self._saturated = saturated  # an array only when someone asks (saturated)
+        return np.array(tau)
+
+    def _law_constants(self) -> tuple[list[float], ...]:
+        """Gains, clamps and soft limits as lists of floats, rebuilt when ``gains`` or ``limits`` change."""
+        key = self._law_for
+        if key is None or key[0] is not self.gains or key[1] is not self.limits:
+            g = self.gains
+            self._law = (g.kp.tolist(), g.kd.tolist(), g.limit.tolist(), TORQUE_LIMIT[: g.n].tolist(),
+                         np.asarray(self.limits[0], dtype=float).tolist(),
+                         np.asarray(self.limits[1], dtype=float).tolist())  # fmt: skip
+            self._law_for = (g, self.limits)
+        return self._law
+
+    def _next_reference_fast(
+        self, dt: float, lower: list[float], upper: list[float]
+    ) -> tuple[list[float], list[float]]:
+        assert self._ref is not None and self._ref_d is not None
+        if self.mode == "move" and self._profile is not None:
+            t = self._clock() - self._profile_t0
+            ref, ref_d = control.sample_floats(self._profile, t)
+            if t >= self._profile.duration:
+                self.mode, self._profile = "hold", None
+            return ref, ref_d
+        prev, prev_d = _floats(self._ref), _floats(self._ref_d)
+        goal = prev
+        self.stale = False
+        if self.mode == "follow" and self._goal is not None:
+            if control.target_fresh(self._target_stamp, self._clock(), self.target_timeout):
+                goal = self._goal.tolist()
+            else:  # no directional point for too long: hold where the reference is
+                self.stale = True
+        vmax, amax = self.joint_vmax, control.ATTRACTOR_AMAX
+        far = 0.0 if goal is prev else control.max_abs_difference(goal, prev)
+        if far > self.far_goal:  # a big move (from home to the table): slowly
+            vmax, amax = min(vmax, control.MOVE_VMAX), min(amax, control.MOVE_AMAX)
+        ref, ref_d = control.attractor_step_floats(prev, prev_d, goal, dt, self.attractor_kp, vmax, amax, lower, upper)
+        return self._limit_cartesian_speed_fast(prev, ref, ref_d, dt)
+
+    def _limit_cartesian_speed_fast(
+        self, prev: list[float], ref: list[float], ref_d: list[float], dt: float
+    ) -> tuple[list[float], list[float]]:
+        """:meth:`_limit_cartesian_speed` without its kinematics where they cannot change the result: a slow
+        step (:func:`control.elbow_step_bound` well below the cap) passes unchecked, and the previous
+        reference's points come from the last cycle, kept with the very list that became _ref (never
+        mutated: a reference from elsewhere misses the cache)."""
+        if self.model == "wam4" and len(ref) < 4:
+            return ref, ref_d
+        levers = self._levers
+        if levers is not None and control.elbow_step_bound(prev, ref, levers) < CAP_FREE * self.cartesian_vmax * dt:
+            return ref, ref_d  # the points cannot move fast enough to be capped: no need to know where they are
+        cached = self._prev_points
+        points0 = cached[1] if cached is not None and cached[0] is prev else self._elbow_floats(prev)
+        points1 = self._elbow_floats(ref)
+        speed = control.elbow_speed(points0, points1, dt)
+        if speed <= self.cartesian_vmax:
+            self._prev_points = (ref, points1)  # ref becomes _ref: the next cycle's previous reference
+            return ref, ref_d
+        return control.scale_step(prev, ref, ref_d, self.cartesian_vmax / speed)
+
+    def _gravity_floats_of(self, q: np.ndarray) -> list[float]:
+        return np.asarray(self.dynamics.gravity(q), dtype=float).tolist()
+
+    def _elbow_floats_of(self, q: list[float]) -> list[float]:
+        elbow, beyond = self.dynamics.elbow_points(q)
+        return [*np.asarray(elbow).tolist(), *np.asarray(beyond).tolist()]
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """Per joint, whether the last cycle's PD or total torque was clamped (``control.joint_torques``)."""
+        return np.array(self._saturated, dtype=bool)
+
+    @saturated.setter
+    def saturated(self, value: np.ndarray) -> None:
+        self._saturated = value
+
     def reference(self) -> np.ndarray | None:
         with self._lock:
-            return None if self._ref is None else self._ref.copy()
+            return None if self._ref is None else np.array(self._ref, dtype=float)
+
+
+def _floats(values: JointVector) -> list[float]:
+    """*values* as a list of floats: itself if it is one already (the fast law's state), else a new one."""
+    return values if isinstance(values, list) else values.tolist()

@@ -53,6 +53,10 @@ class WamOptions(msgspec.Struct, forbid_unknown_fields=True):
     # keep its arms at 500 Hz (emulated arms next to the drivers on a small machine); the single-arm task
     # stays stable at 250 and 333 Hz, and the safety module's heartbeat is still fed many times over.
     period_s: Annotated[float, Meta(ge=0.002, le=0.004)] = 0.002
+    # Let the loop lengthen its period (up to max_period_s) where the host cannot hold period_s with margin,
+    # and refuse activation where it cannot hold even that (see wamrt/drivers/wam/timing.py).
+    adaptive_period: bool = True
+    max_period_s: Annotated[float, Meta(ge=0.002, le=0.004)] = 0.004
     wake_settle_s: Annotated[float, Meta(ge=0)] = 1.0
     idle_timeout_s: Annotated[float, Meta(gt=0)] = 300.0
     retry_min_s: Annotated[float, Meta(gt=0)] = 0.5  # back-off between start-up tries while the arm does not
@@ -102,7 +106,29 @@ class WamNode(Node):
         self.safety_pub.put(SafetyStatus(arm=o.arm, mode=mode, source="driver", last_error=text, stamp=time.time()))
 
     def _event(self, kind: str, text: str) -> None:  # the loop's thread
+        if kind in ("timing", "refused"):
+            self.log.warning("%s", text) if kind == "refused" or "degraded" in text else self.log.info("%s", text)
+            self.message = text
+            self._set_status()
+            o: WamOptions = self.ctx.options  # type: ignore[assignment]
+            mode = self.loop.safety.name if self.loop is not None else "IDLE"
+            self.safety_pub.put(SafetyStatus(arm=o.arm, mode=mode, source="driver", last_error=text,
+                                             stamp=time.time()))  # fmt: skip
+            return
         self._report(text)
+
+    def _set_status(self) -> None:
+        """The node's one-line status for `wamrt nodes`: the control rate and the loop's scheduling."""
+        loop = self.loop
+        if loop is None:
+            self.ctx.status = self.phase
+            return
+        rate = f"{1 / loop.period:.0f} Hz"
+        if loop.refusal:
+            rate = f"REFUSED ({loop.refusal})"
+        elif loop.period > loop.governor.nominal:
+            rate += f" (degraded from {1 / loop.governor.nominal:.0f} Hz)"
+        self.ctx.status = f"{rate}, {loop.realtime}"
 
     async def _start_up(self) -> None:
         o: WamOptions = self.ctx.options  # type: ignore[assignment]
@@ -116,10 +142,12 @@ class WamNode(Node):
         self.controller = ArmController(info.model, target_timeout=o.target_timeout_s)
         self.loop = ControlLoop(
             self.pb, info, self.controller, period=o.period_s, max_bad_cycles=o.max_bad_cycles,
-            fifo_priority=o.fifo_priority, on_event=self._event,
+            fifo_priority=o.fifo_priority, on_event=self._event, adaptive=o.adaptive_period,
+            max_period=max(o.max_period_s, o.period_s),
         )  # fmt: skip
         self.loop.start()
         self.phase = "running"
+        self._set_status()
 
     def _close_bus(self) -> None:
         if self.loop is not None:
@@ -180,6 +208,8 @@ class WamNode(Node):
         if self.loop is not None and now - getattr(self, "_stats_at", -1e9) >= 1.0:
             self._stats_at = now
             self._stats = {k: round(v, 4) for k, v in self.loop.stats.summary().items()}
+            self._stats["cpu_share"] = round(self.loop.cpu_share(), 4)
+            self._set_status()
         return getattr(self, "_stats", {})
 
     def state(self) -> ArmState:
@@ -188,15 +218,19 @@ class WamNode(Node):
         if self.loop is None or self.controller is None:
             return ArmState(arm=o.arm, phase=self.phase, fault=self.link_fault, message=self.message, seq=self._seq,
                             stamp=time.time())  # fmt: skip
-        s = self.loop.snapshot()
-        tool = tool_position(s.q, self.loop.info.model) + np.array([0, 0, SHOULDER_HEIGHT])
-        phase = "faulted" if s.fault else ("running" if s.safety.name == "ACTIVE" else "waiting")
+        loop = self.loop
+        s = loop.snapshot()
+        tool = tool_position(s.q, loop.info.model) + np.array([0, 0, SHOULDER_HEIGHT])
+        phase = ("faulted" if s.fault else "refused" if loop.refusal
+                 else "running" if s.safety.name == "ACTIVE" else "waiting")  # fmt: skip
         return ArmState(
             arm=o.arm, phase=phase, safety=s.safety.name, mode=self.controller.mode,  # type: ignore[arg-type]
             q=s.q.round(5).tolist(), qd=s.qd.round(4).tolist(), tau=s.tau.round(3).tolist(),
             tool=tool.round(5).tolist(), stale_target=self.controller.stale, fault=s.fault,
-            fault_at=self.loop.fault_at, message=self.message,
-            loop=self._loop_stats(), seq=self._seq, stamp=time.time(),
+            fault_at=loop.fault_at, message=self.message,
+            loop=self._loop_stats(), seq=self._seq, stamp=time.time(), period_s=loop.period,
+            reply_window_s=round(loop.reply_window, 6), timing=loop.timing.reason, refused=loop.refusal,
+            realtime=loop.realtime,
         )  # fmt: skip
 
     async def _publish(self) -> None:

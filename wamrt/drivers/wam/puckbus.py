@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import can
 
+from wamrt.backends.can.raw import NOT_DATA, Frame, raw_frames
 from wamrt.drivers.puck import frames
 from wamrt.drivers.puck.ids import Group, host_to, host_to_group, reply_id
 from wamrt.drivers.puck.properties import PropertyTable, PuckType, Stat, puck_type, table
@@ -53,6 +54,7 @@ class PuckBus:
 
     def __init__(self, bus: can.BusABC, name: str = "wam") -> None:
         self.bus = bus
+        self.io = raw_frames(bus)  # (id, data) pairs: no can.Message on the 2 ms path
         self.name = name
         self.buffers: dict[int, collections.deque[bytes]] = collections.defaultdict(
             lambda: collections.deque(maxlen=64)
@@ -62,36 +64,50 @@ class PuckBus:
         self.sent = 0
         self.send_errors = 0
         self.link_error: str | None = None  # why the link itself failed (a closed socket, a dead interface)
+        self.arrivals: dict[int, float] = {}  # CAN IDs whose last arrival time (monotonic) is wanted
 
     # -- raw frames ------------------------------------------------------------------------------
     def send(self, can_id: int, data: bytes) -> bool:
+        return self.send_many(((can_id, data),))
+
+    def send_many(self, batch: tuple[Frame, ...] | list[Frame]) -> bool:
+        """Send frames in one go (one system call on a socket transport); False if the bus refused them."""
         try:
-            self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
-        except can.CanError:
-            self.send_errors += 1
-            return False
+            if len(batch) == 1:
+                self.io.send_raw(*batch[0])
+            else:
+                self.io.send_raw_many(batch)
         except OSError as err:  # e.g. BrokenPipeError: the socketcand server went away
             self.send_errors += 1
             self.link_error = f"CAN send failed: {type(err).__name__}: {err}"
             return False
-        self.sent += 1
+        except can.CanError as err:
+            self.send_errors += 1
+            cause = err.__cause__
+            if isinstance(cause, OSError):  # the socket itself failed, not one frame
+                self.link_error = f"CAN send failed: {type(cause).__name__}: {cause}"
+            return False
+        self.sent += len(batch)
         return True
 
     def pump(self, timeout: float) -> bool:
         """Receive one frame (waiting at most *timeout* s) into its buffer; False when none came."""
         try:
-            msg = self.bus.recv(timeout)
+            frame = self.io.recv_raw(timeout)
         except (can.CanError, OSError) as err:
             cause = err.__cause__ or err  # python-can's text of a socket error carries its whole traceback
             self.link_error = f"CAN receive failed: {type(cause).__name__}: {cause}"
             raise PuckError(f"{self.name}: {self.link_error}") from err
-        if msg is None:
+        if frame is None:
             return False
         self.frames_seen += 1  # any frame at all: the link is alive
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.arbitration_id == SM_BROADCAST:
+        can_id = frame[0]
+        if can_id in (NOT_DATA, SM_BROADCAST):
             return True
         self.received += 1
-        self.buffers[msg.arbitration_id].append(bytes(msg.data))
+        self.buffers[can_id].append(frame[1])
+        if can_id in self.arrivals:
+            self.arrivals[can_id] = time.monotonic()
         return True
 
     def read(self, can_id: int, timeout: float) -> bytes | None:
@@ -118,6 +134,28 @@ class PuckBus:
             left = deadline - time.monotonic()
             if left <= 0:
                 return got
+            self.pump(left)
+
+    def read_latest(self, ids: set[int], deadline: float) -> tuple[dict[int, bytes], int]:
+        """:meth:`read_until`, keeping the newest frame of each ID when several are buffered (an older one is
+        a late reply to an earlier request); returns the frames and how many older ones were dropped."""
+        got: dict[int, bytes] = {}
+        pending = set(ids)
+        dropped = 0
+        buffers = self.buffers
+        while True:
+            for i in list(pending):
+                buf = buffers[i]
+                if buf:
+                    dropped += len(buf) - 1
+                    got[i] = buf[-1]
+                    buf.clear()
+                    pending.discard(i)
+            if not pending:
+                return got, dropped
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return got, dropped
             self.pump(left)
 
     def read_reply_to_stat(self, node: int, timeout: float) -> bytes | None:
@@ -174,3 +212,7 @@ class PuckBus:
 
     def send_torques(self, group: int, values: list[int], pid: int) -> bool:
         return self.send(host_to_group(group), frames.encode_torques(values, pid))
+
+    def torque_frames(self, groups: tuple[int, ...], values: list[int], pid: int) -> list[Frame]:
+        """The packed-torque frames for *groups* (4 slots each, from *values* in order), to send at once."""
+        return [(host_to_group(g), frames.encode_torques(values[4 * k : 4 * k + 4], pid)) for k, g in enumerate(groups)]
