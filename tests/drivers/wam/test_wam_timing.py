@@ -39,7 +39,12 @@ def test_the_window_never_exceeds_what_the_period_leaves() -> None:
     assert gov.reply_window <= 0.002 - 2e-4 - 2e-4 + 1e-9  # period − post − slack
 
 
-@pytest.mark.parametrize(("busy", "period"), [(1.6e-3, 0.0025), (2.0e-3, 0.003), (2.6e-3, 0.004)])
+def test_a_period_in_use_holds_within_its_margin() -> None:
+    gov = calibrated(1.6e-3)  # 80 % of 2 ms: holds (85 %), though it would not be chosen afresh (70 %)
+    assert gov.period == 0.002 and gov.verdict.holdable
+
+
+@pytest.mark.parametrize(("busy", "period"), [(1.74e-3, 0.0025), (2.0e-3, 0.003), (2.6e-3, 0.004)])
 def test_a_slow_host_gets_the_shortest_period_that_fits(busy: float, period: float) -> None:
     gov = calibrated(busy)
     assert gov.period == period and gov.verdict.holdable

@@ -92,6 +92,11 @@ class CommandSplitter:
         self._buf = bytearray()
         self._max = max_command
 
+    @property
+    def pending(self) -> bool:
+        """Whether part of a command is buffered (the next read continues it)."""
+        return bool(self._buf)
+
     def feed(self, data: bytes) -> list[list[str] | ProtocolError]:
         buf = self._buf
         buf += data

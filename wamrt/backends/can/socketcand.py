@@ -50,6 +50,7 @@ DEFAULT_PORT = 29536  # socketcand's own default
 RAWMODE_DELAY = 0.05
 MAX_WRITE_BUFFER = 1 << 20  # a client that stops reading loses frames beyond this, not the server memory
 MAX_HELD = 10_000  # frames kept for a client during its rawmode delay
+RECENT_READS = 16  # parsed reads remembered per connection
 
 _UNSUPPORTED = frozenset(
     {"add", "update", "delete", "subscribe", "unsubscribe", "filter", "muxfilter", "sendrtr", "fdsend"}
@@ -78,6 +79,9 @@ class _Connection(asyncio.Protocol):
         self._held: list[bytes] | None = None  # frames during the rawmode delay
         self._release: asyncio.TimerHandle | None = None
         self._batch: list[bytes] = []  # frames to write once the current data_received is handled
+        # Reads that were nothing but standard-frame sends, parsed: a 2 ms loop sends the same request
+        # bytes every cycle, which then skip the splitter and the parser (at most RECENT_READS kept).
+        self._recent: dict[bytes, list[tuple[int, bytes]]] = {}
         self.dropped = 0
 
     # --- asyncio.Protocol -----------------------------------------------------------------------------
@@ -103,7 +107,15 @@ class _Connection(asyncio.Protocol):
         server = self._server
         server._batching += 1
         try:
-            for item in self._splitter.feed(data):
+            frames = self._recent.get(data) if self.mode is _Mode.RAW and not self._splitter.pending else None
+            if frames is not None:  # the same request as before (the driver's GET P): parsed already
+                assert self.hub is not None
+                for frame in frames:
+                    self.hub.transmit_frames([frame], origin=self)
+                return
+            items = self._splitter.feed(data)
+            self._remember(data, items)
+            for item in items:
                 if isinstance(item, ProtocolError):
                     self._error(str(item))
                     continue
@@ -115,6 +127,24 @@ class _Connection(asyncio.Protocol):
             server._batching -= 1
             if not server._batching:
                 server.flush()
+
+    def _remember(self, data: bytes, items: list[list[str] | ProtocolError]) -> None:
+        if self.mode is not _Mode.RAW or self._splitter.pending or len(data) > 64:
+            return
+        parsed: list[tuple[int, bytes]] = []
+        for item in items:
+            if isinstance(item, ProtocolError) or item[0] != "send":
+                return
+            try:
+                frame = parse_send_frame(item[1:])
+            except ProtocolError:
+                return
+            if not isinstance(frame, tuple):
+                return
+            parsed.append(frame)
+        if len(self._recent) >= RECENT_READS:
+            self._recent.pop(next(iter(self._recent)))
+        self._recent[data] = parsed
 
     def eof_received(self) -> bool | None:
         return None  # close our side too

@@ -16,6 +16,7 @@ Thread-safe: frames may arrive on a reader thread while a clock thread advances 
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -79,6 +80,10 @@ class EmulatedArm:
         self._last_tick = self._t
         self._transforms = Transforms.for_arm(model, 4096)
         self._routes: dict[int, tuple[EmulatedNode, ...]] = {}
+        # The 2 ms path's cached answer to GET P: (CAN ID, request, per puck (motor, k, offset, reply ID),
+        # the nodes that overhear the replies); None until built, and after any node's state changes.
+        self._p_answer: tuple[int, bytes, tuple[tuple[int, float, int, int], ...], tuple[EmulatedNode, ...]] | None
+        self._p_answer = None
         self._angles: list[float] | None = None  # motor angles at the current frame's instant
         self._now = self._t
         self.pucks = {i: EmulatedPuck(self, i, vers) for i in range(1, self.dof + 1)}
@@ -98,6 +103,11 @@ class EmulatedArm:
     def routes_changed(self) -> None:
         """A node's group membership changed (SET GRPA/GRPB/GRPC, a reboot): rebuild the routes."""
         self._routes.clear()
+        self.state_changed()
+
+    def state_changed(self) -> None:
+        """A node's state changed (a SET, STAT, power, groups): the cached GET P answer is rebuilt."""
+        self._p_answer = None
 
     def on_frame(self, can_id: int, data: bytes) -> None:
         """A frame from the host (or anyone else on the bus).
@@ -114,9 +124,9 @@ class EmulatedArm:
             now = self.clock()
             self._now, self._angles = now, None
             self.frames_in += 1
-            nodes = self.routes(can_id)
-            if self._answer_positions(nodes, now, data):
+            if self._answer_positions(can_id, now, data):
                 return
+            nodes = self.routes(can_id)
             self._outbox = outbox = []
             try:
                 for node in self.routes(can_id):
@@ -128,25 +138,39 @@ class EmulatedArm:
                     self.send_many(outbox)
                 self._flush_torques()
 
-    def _answer_positions(self, nodes: tuple[EmulatedNode, ...], now: float, data: bytes) -> bool:
-        """The 2 ms path: a GET P to a group of pucks that are all up is answered here in one pass (each
-        puck still makes its own reply), the replies overheard as a batch and sent together. False (nothing
-        done) for any other frame; the general path then handles it the same way, one node at a time."""
-        if len(data) != 1 or not nodes:
-            return False
-        replies: list[Frame] = []
-        for node in nodes:
-            reply = node.position_reply(data)
-            if reply is None:
+    def _answer_positions(self, can_id: int, now: float, data: bytes) -> bool:
+        """The 2 ms path: a GET P to a group of pucks that are all up is answered here in one pass: every
+        puck's P = floor(angle·CTS/2π) + offset (:meth:`EmulatedPuck.encoder`, the general path's formula)
+        from one read of the encoders, the replies overheard as a batch (the safety module) and sent
+        together. False (nothing done) for any other frame: the general path handles it, one node at a time."""
+        cached = self._p_answer
+        if cached is None or cached[0] != can_id or cached[1] != data:
+            if len(data) != 1:
                 return False
-            replies.append(reply)
+            cached = self._build_p_answer(can_id, data)
+            if cached is None:
+                return False
+        _, _, encoders, listeners = cached
+        angles = self.plant.motor_angle_list(now)
+        replies: list[Frame] = []
+        for motor, k, offset, reply in encoders:
+            v = (math.floor(angles[motor] * k) + offset) & 0x3FFFFF  # 22-bit two's complement, flag in bit 7 (§5)
+            replies.append((reply, bytes((0x80 | (v >> 16), (v >> 8) & 0xFF, v & 0xFF))))
         self.frames_out += len(replies)
-        group = replies[0][0] & 0x1F
-        for node in self.routes(encode_id(0, group, group=True)):  # who hears the position-feedback group
-            if node.node_id != 0:
-                node.overhear_many(now, [r for r in replies if (r[0] >> 5) & 0x1F != node.node_id])
+        for node in listeners:
+            node.overhear_many(now, [r for r in replies if (r[0] >> 5) & 0x1F != node.node_id])
         self.send_many(replies)
         return True
+
+    def _build_p_answer(self, can_id: int, data: bytes):  # type: ignore[no-untyped-def]
+        nodes = self.routes(can_id)
+        encoders = [node.encoder(data) for node in nodes]
+        if not nodes or any(e is None for e in encoders):
+            return None
+        group = encoders[0][3] & 0x1F  # the position-feedback group the replies go to
+        listeners = tuple(n for n in self.routes(encode_id(0, group, group=True)) if n.node_id != 0)
+        self._p_answer = (can_id, data, tuple(encoders), listeners)  # type: ignore[arg-type]
+        return self._p_answer
 
     def emit(self, node: EmulatedNode, can_id: int, data: bytes) -> None:
         """A frame a node sends on its own initiative (e.g. the safety module's mode broadcast)."""

@@ -77,6 +77,7 @@ class EmulatedNode:
     def stat(self, value: int) -> None:
         self._stat = value
         self._table_key = None  # the table follows STAT (monitor in the boot loader, main when READY)
+        self.arm.state_changed()
 
     @property
     def table(self) -> PropertyTable:
@@ -134,8 +135,9 @@ class EmulatedNode:
             for out in self.overhear(now, can_id, data):
                 self.arm.emit(self, *out)
 
-    def position_reply(self, data: bytes) -> Frame | None:
-        """This node's answer if *data* is a plain GET P it answers with a packed position, else None."""
+    def encoder(self, data: bytes) -> tuple[int, float, int, int] | None:
+        """For a motor puck: how it answers *data* if that is a plain GET P it answers now (see
+        :meth:`EmulatedPuck.encoder`); None for every other node and frame."""
         return None
 
     def packed_torque(self, now: float, group: int, data: bytes) -> list[Frame]:
@@ -165,6 +167,7 @@ class EmulatedNode:
         return _wrap32(value)
 
     def _set(self, pid: int, value: int) -> None:
+        self.arm.state_changed()  # whatever it sets, the arm's cached answers are rebuilt
         name = self.table.name(pid)
         if name is None:
             self._error(ERR_UNKNOWN_PROPERTY, f"node {self.node_id}: SET of unknown property {pid} = {value}")
@@ -204,6 +207,7 @@ class EmulatedNode:
     def power_off(self) -> None:
         self.powered = False
         self._awake_at = None
+        self.arm.state_changed()
 
     def power_on(self) -> None:
         """Back from an E-stop: in the boot loader (STAT 0), volatile values from EEPROM."""

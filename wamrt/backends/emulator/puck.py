@@ -40,6 +40,14 @@ class EmulatedPuck(EmulatedNode):
     def _raw_counts(self) -> int:
         return math.floor(self.arm.motor_angle(self.motor) * self.values["CTS"] / _TWO_PI)
 
+    def encoder(self, data: bytes) -> tuple[int, float, int, int] | None:
+        """What the arm needs to answer *data* for this puck on the 2 ms path, if it is a plain GET P the puck
+        answers now: (motor, counts per radian, offset, reply ID), so that P = floor(angle·k) + offset, as
+        :meth:`_position` computes it. None otherwise (the general path answers)."""
+        if self._stat != Stat.READY or not self.powered or self._awake_at is not None or data != self._get_p():
+            return None
+        return self.motor, self.values["CTS"] / _TWO_PI, self._offset, self._position_reply_id
+
     def _position(self) -> int:
         return self._raw_counts() + self._offset
 
@@ -48,15 +56,7 @@ class EmulatedPuck(EmulatedNode):
 
     def _define_position(self, value: int) -> None:
         self._offset = value - self._raw_counts()
-
-    def position_reply(self, data: bytes) -> Frame | None:
-        """The 2 ms path: the packed position reply to a GET P while the puck is up; the same frame as the
-        general path's (:meth:`special_get`: ``encode_position(wrap_position(P))``, §5), written out."""
-        if self._stat != Stat.READY or not self.powered or self._awake_at is not None or data != self._get_p():
-            return None
-        counts = math.floor(self.arm.motor_angle(self.motor) * self.values["CTS"] / _TWO_PI) + self._offset
-        v = counts & 0x3FFFFF  # the 22-bit two's complement of P, the flag in bit 7 of byte 0
-        return self._position_reply_id, bytes((0x80 | (v >> 16), (v >> 8) & 0xFF, v & 0xFF))
+        self.arm.state_changed()
 
     def _torque_pid(self) -> int | None:
         self._get_p()

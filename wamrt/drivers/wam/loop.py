@@ -39,7 +39,7 @@ import numpy as np
 
 from wamrt.aio import set_fifo
 from wamrt.drivers.puck import frames
-from wamrt.drivers.puck.ids import SAFETY_ID, Group, host_to_group, reply_id
+from wamrt.drivers.puck.ids import SAFETY_ID, Group, host_to, host_to_group, reply_id
 from wamrt.drivers.puck.properties import SafetyMode
 from wamrt.drivers.wam.puckbus import PuckBus
 from wamrt.drivers.wam.startup import ArmInfo
@@ -210,6 +210,7 @@ class ControlLoop:
         self._ids = {pb.position_id(i) for i in range(1, self._n + 1)}
         self._order = [pb.position_id(i) for i in range(1, self._n + 1)]
         self._p_request = (host_to_group(Group.WAM), frames.encode_get(info.p_id))
+        self._mode_request = (host_to(SAFETY_ID), frames.encode_get(info.safety.pid("MODE")))
         self._torque_groups = (Group.LOWER_WAM, Group.UPPER_WAM) if self._n == 7 else (Group.LOWER_WAM,)
         self._sm_reply = reply_id(SAFETY_ID)
         self._sm_mode_pid = info.safety.pid("MODE")
@@ -377,10 +378,19 @@ class ControlLoop:
         clock = time.thread_time if self.profile else _no_clock
         c0, t0 = clock(), time.perf_counter()
         late = self._drain()  # what came late must not pass for this cycle's replies
+        poll = self.stats.cycles % self.sm_poll_cycles == 0
         c1, t1 = clock(), time.perf_counter()
-        self.pb.send(*self._p_request)
+        if poll:  # the safety module's MODE, asked in the same write: its reply is also the link's probe
+            if self._probe_sent is not None:  # the last probe got no answer in a whole poll interval
+                self.governor.probe(time.monotonic() - self._probe_sent)
+            self._probe_sent = time.monotonic()
+            self.pb.send_many([self._p_request, self._mode_request])
+        else:
+            self.pb.send(*self._p_request)
         c2, t2 = clock(), time.perf_counter()
         got, older = self.pb.read_latest(self._ids, reply_deadline)
+        if poll:
+            self._await_probe(reply_deadline)
         c3, t3 = clock(), time.perf_counter()
         self.stats.late_replies += older
         self._late = late + older > 0
@@ -495,11 +505,15 @@ class ControlLoop:
                 self._safety_changed(SafetyMode(value))
         if self.safety == SafetyMode.ACTIVE and not self.may_be_active:
             self._reidle()  # activated although faulted or refused: never ACTIVE without torques
-        if self.stats.cycles % self.sm_poll_cycles == 0:
-            if self._probe_sent is not None:  # the last probe got no answer in a whole poll interval
-                self.governor.probe(time.monotonic() - self._probe_sent)
-            self._probe_sent = time.monotonic()
-            self.pb.send(SAFETY_ID, frames.encode_get(self._sm_mode_pid))
+
+    def _await_probe(self, deadline: float) -> None:
+        """On a poll cycle, until the safety module's reply is in (it comes right after the pucks', in the
+        same read as a rule) or the deadline: its arrival is then timed to the microsecond."""
+        buf = self.pb.buffers[self._sm_reply]
+        while not buf:
+            left = deadline - time.monotonic()
+            if left <= 0 or not self.pb.pump(left):
+                return
 
     def _reidle(self) -> None:
         """Ask the safety module to idle the arm (the host may lower the mode, §6.3), at most every 50 ms."""

@@ -8,7 +8,9 @@ waits for the pucks' replies:
 - During start-up, before the operator activates the arm, the loop runs its full cycle (the pucks ignore
   torques while idle). After ``warmup_cycles`` (not counted: the first cycles of a fresh thread are slow)
   and ``calibration_cycles`` the governor picks the period: the shortest candidate (2, 2.5, 3, 4 ms) whose
-  *busy* time (request to torques sent) fits in ``margin`` of it for all but 2 % of the cycles (its p98).
+  *busy* time (request to torques sent) fits in ``margin_choose`` (70 %) of it for all but 2 % of the
+  cycles (its p98); a period in use holds while that p98 fits ``margin`` (85 %) and at most 2 % of the
+  cycles miss a reply or overrun.
   When not even 4 ms fits, the verdict is "not holdable": the loop refuses activation and says why, with
   the figures. While the arm is not active, every later window decides afresh, so a host that was busy
   during start-up gets its 500 Hz back (and a refusal lifts) once it is quiet.
@@ -37,8 +39,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 CANDIDATE_PERIODS = (0.002, 0.0025, 0.003, 0.004)  # 500, 400, 333, 250 Hz
-MARGIN = 0.75  # the busy time's p98 must fit in this share of the period
-MAX_BAD_FRACTION = 0.01  # overruns, or cycles without every reply, per window
+MARGIN = 0.85  # the period holds while the busy time's p98 fits in this share of it ...
+MARGIN_CHOOSE = 0.7  # ... and a period not run yet is chosen when the busy p98 fits this share (hysteresis)
+MAX_BAD_FRACTION = 0.02  # overruns, or cycles without every reply, per window
 MAX_LATE_FRACTION = 0.25  # cycles that found replies of earlier requests: above this, replies are systematically
 # later than the period (a reply then cannot be told from the current one: the data would be stale)
 MIN_WINDOW = 0.0008  # s: never wait less for the replies (a reply takes ~0.6 ms on a real 1 Mbit/s bus)
@@ -75,6 +78,7 @@ class PeriodGovernor:
     window_cycles: int = 500
     quantile: float = 98.0  # the busy time that must fit: all but 2 % of cycles
     margin: float = MARGIN
+    margin_choose: float = MARGIN_CHOOSE
     margin_down: float = 0.6
     recover_windows: int = 10
     max_bad_fraction: float = MAX_BAD_FRACTION
@@ -166,8 +170,8 @@ class PeriodGovernor:
                 and busy <= self.margin * self.period)  # fmt: skip
         failed = stale or bad > self.refuse_fraction or overruns > self.refuse_fraction or not self._busy
         longest = self.candidates[-1]
-        # Predictions for periods not run: the busy time (request to torques sent) must fit the margin.
-        fits = [p for p in self.candidates if self._busy and busy <= self.margin * p]
+        # Predictions for periods not run: the busy time (request to torques sent) must fit a tighter margin.
+        fits = [p for p in self.candidates if self._busy and busy <= self.margin_choose * p]
         if active:
             self._quiet = 0 if not held else self._quiet + 1
             if not held:  # up to the next period (that fits, if one does); at the longest, stay there
