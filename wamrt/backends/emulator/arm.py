@@ -126,7 +126,6 @@ class EmulatedArm:
             self.frames_in += 1
             if self._answer_positions(can_id, now, data):
                 return
-            nodes = self.routes(can_id)
             self._outbox = outbox = []
             try:
                 for node in self.routes(can_id):
