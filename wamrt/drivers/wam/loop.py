@@ -91,6 +91,7 @@ class LoopStats:
     missed_cycles: int = 0  # cycles without every reply (torques skipped)
     late_replies: int = 0  # position replies that came after their cycle's deadline (discarded)
     periods: Ring = field(init=False)
+    period_errors: Ring = field(init=False)  # |period − the period in force then| (the governor may change it)
     latencies: Ring = field(init=False)  # GET P → last reply
     cycle_cpu: Ring = field(init=False)  # the loop thread's CPU per cycle, waiting included (profile only)
     phases: dict[str, Ring] = field(init=False)  # wall time per phase
@@ -100,6 +101,7 @@ class LoopStats:
 
     def __post_init__(self) -> None:
         self.periods, self.latencies, self.cycle_cpu = Ring(self.window), Ring(self.window), Ring(self.window)
+        self.period_errors = Ring(self.window)
         self.phases = {p: Ring(self.window) for p in PHASES}
         self.phase_cpu = {p: Ring(self.window) for p in PHASES}
 
@@ -114,9 +116,7 @@ class LoopStats:
             "period_p50_ms": self.periods.pct(50) * 1e3,
             "period_p99_ms": self.periods.pct(99) * 1e3,
             "period_max_ms": (float(periods.max()) if len(periods) else 0.0) * 1e3,
-            "period_error_p99_ms": (
-                float(np.percentile(np.abs(periods - self.nominal), 99)) * 1e3 if len(periods) else 0.0
-            ),
+            "period_error_p99_ms": self.period_errors.pct(99) * 1e3,
             "overrun_fraction": self.overruns / self.cycles if self.cycles else 0.0,
             "latency_p50_ms": self.latencies.pct(50) * 1e3,
             "latency_p99_ms": self.latencies.pct(99) * 1e3,
@@ -296,6 +296,7 @@ class ControlLoop:
                 start = time.monotonic()
                 if self._last_start is not None:
                     self.stats.periods.add(start - self._last_start)
+                    self.stats.period_errors.add(abs(start - self._last_start - self.period))
                     if start - self._last_start > STALL_REPORT_S:
                         self._report_stall(start - self._last_start)
                 self._last_start = start
