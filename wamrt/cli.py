@@ -153,9 +153,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.count is not None:  # else the benchmark's own default (round trips, frames per round, ...)
         kwargs["count"] = args.count
     accepted = inspect.signature(bench.main).parameters
-    for name in ("stress", "cpus", "wire", "setup", "fifo"):
+    for name in ("stress", "cpus", "wire", "setup", "fifo", "keep_awake"):
         value = getattr(args, name, None)
-        if value is None:
+        if value is None or value is False:
             continue
         if name not in accepted:
             raise WamrtError(f"bench {args.what} has no --{name} option")
@@ -215,6 +215,12 @@ def emulate_config(cfg: Config, args: argparse.Namespace) -> Config:
     if runtime.switch_interval_s is None:  # physics, CAN server and asyncio share the GIL (runtime.md §7)
         runtime = msgspec.structs.replace(runtime, switch_interval_s=float(os.environ.get("WAMRT_EMU_SI", 2e-4)))
     return msgspec.structs.replace(cfg, zenoh=zenoh_cfg, arms=arms, nodes=nodes, runtime=runtime)
+
+
+def cmd_idle_poll(args: argparse.Namespace) -> int:
+    from wamrt import idlepoll
+
+    return idlepoll.run(idlepoll.parse_cpus(args.cpus))
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
@@ -277,8 +283,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     setup_logging("warning", verbose=args.verbose)
     try:
-        return asyncio.run(run_demo(trials=args.trials, hgal=args.hgal, skeleton=args.skeleton, out_dir=args.out,
-                                    seed=args.seed, dual=args.dual))  # fmt: skip
+        with contextlib.ExitStack() as stack:
+            if args.keep_awake:
+                from wamrt.idlepoll import keep_cores_awake
+
+                stack.enter_context(keep_cores_awake())
+            return asyncio.run(run_demo(trials=args.trials, hgal=args.hgal, skeleton=args.skeleton,
+                                        out_dir=args.out, seed=args.seed, dual=args.dual))  # fmt: skip
     except asyncio.CancelledError:  # SIGINT / SIGTERM: the processes are stopped, the store is whole
         print("wamrt demo: interrupted; the emulator and the driver are stopped", file=sys.stderr)
         return 130
@@ -335,7 +346,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--wire", choices=["loose", "strict"], help="loop, emulator: the emulated bus's wire-time model")
     bench.add_argument("--setup", choices=["in-process", "across-processes", "both"],
                        help="loop, emulator: where the emulated arm runs (default both)")
-    bench.add_argument("--fifo", type=int, metavar="PRIO", help="loop: SCHED_FIFO priority of the loop and emulator")
+    bench.add_argument("--fifo", type=int, metavar="PRIO",
+                       help="loop: SCHED_FIFO priority of the loop and the emulator's threads (default 80 where "
+                            "permitted, as deployed; 0: none)")
+    bench.add_argument("--keep-awake", action="store_true",
+                       help="loop, emulator: keep the cores awake meanwhile (wamrt idle-poll)")
     bench.set_defaults(func=cmd_bench)
 
     emulate = sub.add_parser("emulate", help="run emulated arms (pucks + safety module) on socketcand")
@@ -362,6 +377,12 @@ def build_parser() -> argparse.ArgumentParser:
                          help="CAN wire-time model: loose (an idle bus delivers at once) or strict (every frame at "
                               "its transmit-complete time at 1 Mbit/s, as a real bus)")
     emulate.set_defaults(func=cmd_emulate)
+
+    idle = sub.add_parser("idle-poll", help="keep the cores awake (SCHED_IDLE spinners): no cold wake-ups for the loop",
+                          description="See wamrt/idlepoll.py and docs/realtime.md: on a VM whose idle cores halt, "
+                                      "a 500 Hz loop wakes to a cold core every cycle.")  # fmt: skip
+    idle.add_argument("--cpus", metavar="LIST", help="cores to keep awake, e.g. 0,1 (default: every usable one)")
+    idle.set_defaults(func=cmd_idle_poll)
 
     pendant = sub.add_parser("pendant", help="press a pendant button on an emulated arm")
     pendant.add_argument("action", choices=["idle", "activate", "estop", "release", "home"],
@@ -390,6 +411,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="the dual-arm task: an emulator and a driver per arm")
     demo.add_argument("--seed", type=int, default=3)
     demo.add_argument("--out", default="wamrt-demo", help="directory for the demo's plots")
+    demo.add_argument("--keep-awake", action="store_true",
+                      help="keep the cores awake meanwhile (wamrt idle-poll): 500 Hz on a VM whose idle cores halt")
     demo.set_defaults(func=cmd_demo)
 
     from wamrt.commands import experiment, oni, samples, skeleton

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import os
 import signal
 import socket
@@ -74,25 +75,52 @@ options = {{ port = {can_port} }}
 '''
 
 
-def host_config(endpoints: list[str], state_dir: Path, skeleton: str, out_dir: Path, seed: int,
-                task_name: str = "single") -> Config:  # fmt: skip
+def skeleton_source(skeleton: str, out_dir: Path, seed: int, task_name: str) -> dict[str, object]:
     source: dict[str, object] = {"skill": "practised", "seed": seed, "watch_first": 1, "task": task_name}
     if skeleton == "oni":
         source["record"] = str(out_dir / "user.oni")
+    return source
+
+
+def skeleton_config(zenoh_port: int, endpoints: list[str], source: dict[str, object], task_name: str) -> str:
+    """The daemon of the ``rendered`` skeleton source (``--skeleton oni``): rendering, 16zT coding and hand
+    tracking are ~20 ms of CPU a frame, which beside the host's nodes (one GIL) would not reach 30 frames/s."""
+    options = "\n".join(f"{k} = {json.dumps(v)}" for k, v in source.items())
+    return f'''rig = "{RIG}"
+[zenoh]
+listen = ["tcp/127.0.0.1:{zenoh_port}"]
+connect = {json.dumps(endpoints)}
+[[nodes]]
+name = "user"
+kind = "skeleton"
+backend = "rendered"
+[nodes.options]
+arms_task = "{task_name}"
+[nodes.options.source]
+{options}
+'''
+
+
+def host_config(endpoints: list[str], state_dir: Path, skeleton: str, out_dir: Path, seed: int,
+                task_name: str = "single", listen_port: int | None = None) -> Config:  # fmt: skip
+    nodes = [
+        NodeConfig(name="system", kind="system"),
+        NodeConfig(name="trajectories", kind="trajectories"),
+        NodeConfig(name="intervention", kind="intervention",
+                   options={"source": "synthetic", "reset_scene": True, "task": task_name}),
+        NodeConfig(name="learner", kind="learner"),
+    ]  # fmt: skip
+    if skeleton != "oni":  # the rendered source runs in a daemon of its own (skeleton_config)
+        source = skeleton_source(skeleton, out_dir, seed, task_name)
+        nodes.insert(3, NodeConfig(name="user", kind="skeleton", backend="synthetic",
+                                   options={"source": source, "arms_task": task_name}))  # fmt: skip
+    port = listen_port or free_loopback_port()
     return Config(
         rig=RIG,
-        zenoh=ZenohConfig(listen=[f"tcp/127.0.0.1:{free_loopback_port()}"], connect=endpoints),
+        zenoh=ZenohConfig(listen=[f"tcp/127.0.0.1:{port}"], connect=endpoints),
         runtime=RuntimeConfig(state_dir=str(state_dir)),
-        nodes=[
-            NodeConfig(name="system", kind="system"),
-            NodeConfig(name="trajectories", kind="trajectories"),
-            NodeConfig(name="intervention", kind="intervention",
-                       options={"source": "synthetic", "reset_scene": True, "task": task_name}),
-            NodeConfig(name="user", kind="skeleton", backend="rendered" if skeleton == "oni" else "synthetic",
-                       options={"source": source, "arms_task": task_name}),
-            NodeConfig(name="learner", kind="learner"),
-        ],
-    )  # fmt: skip
+        nodes=nodes,
+    )
 
 
 @contextlib.contextmanager
@@ -285,7 +313,17 @@ async def demo_rig(out: Path, skeleton: str = "synthetic", seed: int = 3,
                                             out / f"driver{suffix}.log", drv_port))  # fmt: skip
             endpoints += [emu_ep, drv_ep]
             pids |= {f"emulator{suffix}": emu.pid, f"driver{suffix}": drv.pid}
-        cfg = host_config(endpoints, out / "state", skeleton, out, seed, task_name)
+        host_port = free_loopback_port()
+        if skeleton == "oni":
+            skel_port = free_loopback_port()
+            (tmpdir / "skeleton.toml").write_text(skeleton_config(
+                skel_port, [*endpoints, f"tcp/127.0.0.1:{host_port}"],
+                skeleton_source(skeleton, out, seed, task_name), task_name))  # fmt: skip
+            skel = stack.enter_context(child(["run", "--config", str(tmpdir / "skeleton.toml")], out / "skeleton.log",
+                                             skel_port))  # fmt: skip
+            endpoints.append(f"tcp/127.0.0.1:{skel_port}")
+            pids["skeleton"] = skel.pid
+        cfg = host_config(endpoints, out / "state", skeleton, out, seed, task_name, listen_port=host_port)
         async with host(cfg) as bus:
             for arm in arms:
                 sub = bus.subscribe(keys.arm(RIG, arm, "state"), ArmState, maxsize=4)

@@ -85,8 +85,10 @@ class NodeContext:
     def state_dir(self) -> Path:
         return self.config.runtime.resolved_state_dir() / self.name
 
-    async def every(self, period: float) -> AsyncIterator[int]:
-        """Tick every *period* seconds (absolute schedule, no burst catch-up), beating each tick."""
+    async def every(self, period: float, catch_up: int = 0) -> AsyncIterator[int]:
+        """Tick every *period* seconds (absolute schedule), beating each tick. A tick that overran is followed
+        at once by up to *catch_up* late ones (a 30 Hz source keeps its rate through one slow frame); beyond
+        that the missed ticks are skipped rather than burst."""
         loop = asyncio.get_running_loop()
         deadline = loop.time()
         n = 0
@@ -96,9 +98,9 @@ class NodeContext:
             n += 1
             deadline += period
             now = loop.time()
-            if deadline < now:  # overran: skip missed ticks rather than bursting
+            if deadline < now - catch_up * period:  # overran by more than the catch-up allows: skip
                 deadline = now
-            await asyncio.sleep(deadline - now)
+            await asyncio.sleep(max(deadline - now, 0.0))
 
 
 class Node(ABC):

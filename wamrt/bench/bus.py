@@ -21,7 +21,6 @@ import contextlib
 import gc
 import json
 import os
-import platform
 import queue
 import select
 import statistics
@@ -41,7 +40,7 @@ from wamrt.errors import WamrtError
 from wamrt.messages import Ping, encoding_of
 from wamrt.session import free_loopback_port, open_session, tool_config
 
-from .common import percentiles, version_of, write_json
+from .common import host_line, host_record, percentiles, version_of, write_json
 from .echo import COUNT, FLOOD, PING, PONG
 
 MODES = ("raw", "wamrt", "callback")
@@ -452,14 +451,7 @@ def run(count: int, seconds: float, rounds: int) -> dict[str, Any]:
     return {
         "benchmark": "bus",
         "timestamp": datetime.now(UTC).isoformat(timespec="seconds"),
-        "host": {
-            "python": platform.pythonversion_of(),
-            "zenoh": version_of("eclipse-zenoh"),
-            "msgspec": version_of("msgspec"),
-            "wamrt": version_of("wamrt"),
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-        },
+        "host": host_record(zenoh=version_of("eclipse-zenoh"), msgspec=version_of("msgspec")),
         "params": {
             "count": count,
             "rounds": rounds,
@@ -543,6 +535,7 @@ def main(count: int = 5000, seconds: float = 3.0, out: str = "bench/results/bus.
     if count < 1 or seconds <= 0 or rounds < 1:
         raise WamrtError("bench bus needs count >= 1, seconds > 0 and rounds >= 1")
     _say("wamrt bench bus: raw zenoh-python vs wamrt's bus layer, two processes over tcp/127.0.0.1")
+    _say(host_line())
     doc = run(count, seconds, rounds)
     print(report(doc))
     print(f"wrote {write_json(doc, out)}")

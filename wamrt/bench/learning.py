@@ -14,7 +14,6 @@
 from __future__ import annotations
 
 import os
-import platform
 import time
 from concurrent.futures import Executor
 from dataclasses import replace
@@ -28,7 +27,7 @@ from wamrt.learning.batch import evaluate_params, initial_mean, task_model
 from wamrt.learning.experiments import PAPER_ROLLOUTS, al_success_table, hgal_success_table, worker_pool
 from wamrt.task import DUAL, SINGLE, task
 
-from .common import version_of, write_json
+from .common import host_line, host_record, version_of, write_json
 
 EVAL_TARGET = 1_000_000  # rollout evaluations per second on 2 cores
 TABLES_TARGET_S = 180.0
@@ -175,14 +174,7 @@ def run(
     doc: dict[str, Any] = {
         "benchmark": "learning",
         "timestamp": datetime.now(UTC).isoformat(timespec="seconds"),
-        "host": {
-            "python": platform.python_version(),
-            "numpy": np.__version__,
-            "scipy": version_of("scipy"),
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-            "load_average_before_after": [load_before[0], os.getloadavg()[0]],  # other users of the 2 cores
-        },
+        "host": host_record(scipy=version_of("scipy"), load_average_before_after=[load_before[0], os.getloadavg()[0]]),
         "params": {
             "sims": sims,
             "updates": updates,
@@ -229,5 +221,6 @@ def run(
 def main(count: int | None = None, out: str = "bench/results/learning.json", **kwargs: Any) -> int:
     """Entry point in the shape of the other benchmarks (``count`` is not used: the tables fix the workload)."""
     kwargs.pop("seconds", None)
+    print(host_line(), flush=True)
     doc = run(out=out, **kwargs)
     return 0 if all(doc["targets"][k] for k in ("rollout_evaluations_met", "tables_met")) else 1

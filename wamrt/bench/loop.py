@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -48,6 +49,7 @@ from .emulator import emulator_process, process_cpu_seconds
 from .stress import stressed
 
 Pendant = Callable[[str], None]
+FIFO_PRIORITY = 80  # the driver's fifo_priority in deploy/wamrt.toml (the emulator's threads get it too)
 SETUPS = ("in_process", "across_processes")
 GOALS = {"period_error_p99_ms": 1.0, "overrun_fraction": 0.01, "own_cpu_p50_us": 150.0}
 
@@ -114,6 +116,23 @@ def across_processes(wire: str = "loose", fifo: int | None = None) -> Iterator[t
         yield emu.bus, press
 
 
+def fifo_permitted(priority: int = FIFO_PRIORITY) -> bool:
+    """Whether this process may put a thread under SCHED_FIFO (root, or CAP_SYS_NICE / RLIMIT_RTPRIO)."""
+    result: list[bool] = []
+
+    def probe() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            result.append(True)
+        except (PermissionError, OSError, AttributeError):
+            result.append(False)
+
+    t = threading.Thread(target=probe)
+    t.start()
+    t.join()
+    return result[0]
+
+
 def run_loop(
     bus: can.BusABC,
     pendant: Pendant,
@@ -165,9 +184,10 @@ def _line(name: str, r: dict[str, Any]) -> str:
 def run(
     seconds: float, *, stress: str = "none", cpus: int | None = None, wire: str = "loose",
     setups: tuple[str, ...] = SETUPS, fifo: int | None = None, spin_across: float = 0.0003,
+    keep_awake: bool = False,
 ) -> dict[str, Any]:  # fmt: skip
     results: dict[str, Any] = {}
-    with stressed(stress, cpus) as applied:
+    with stressed(stress, cpus, keep_awake) as applied:
         host = host_record(**applied, wire=wire, fifo_priority=fifo)
         print(host_line(host), flush=True)
         for name in setups:
@@ -192,6 +212,7 @@ def run(
             "cpus": cpus,
             "wire": wire,
             "fifo": fifo,
+            "keep_awake": keep_awake,
         },
         **results,
     }
@@ -200,12 +221,18 @@ def run(
 def main(
     count: int = 0, seconds: float = 60.0, out: str = "bench/results/loop.json", stress: str = "none",
     cpus: int | None = None, wire: str = "loose", setup: str = "both", fifo: int | None = None,
+    keep_awake: bool = False,
 ) -> int:  # fmt: skip
     if not seconds > 0:
         raise WamrtError("bench loop needs seconds > 0")
     setups = SETUPS if setup == "both" else (setup.replace("-", "_"),)
+    if fifo is None:  # as deployed (fifo_priority = 80), where this process may
+        fifo = FIFO_PRIORITY if fifo_permitted(FIFO_PRIORITY) else None
+    elif fifo == 0:
+        fifo = None
     print(f"wamrt bench loop: {seconds:g} s of the driver's loop holding the emulated arm ({', '.join(setups)}; "
-          f"stress {stress}, cpus {cpus or 'all'}, wire {wire})", flush=True)  # fmt: skip
-    doc = run(seconds, stress=stress, cpus=cpus, wire=wire, setups=setups, fifo=fifo)
+          f"stress {stress}, cpus {cpus or 'all'}, wire {wire}, SCHED_FIFO {fifo or 'no'}"
+          f"{', cores kept awake' if keep_awake else ''})", flush=True)  # fmt: skip
+    doc = run(seconds, stress=stress, cpus=cpus, wire=wire, setups=setups, fifo=fifo, keep_awake=keep_awake)
     print(f"wrote {write_json(doc, out)}")
     return 0

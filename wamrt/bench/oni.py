@@ -150,7 +150,9 @@ STAGES = ("user", "render", "encode", "write", "decode", "track")
 
 def measure_step(frames: int = 240, record: bool = True, seed: int = 0) -> dict[str, Any]:
     """Step a ``rendered`` source (recording to a temporary .oni if *record*, as the demo does) at 30 Hz
-    timestamps, one frame after the other: per-frame and per-stage times (after 10 warm-up frames)."""
+    timestamps, one frame after the other: per-frame and per-stage times (after 10 warm-up frames). The
+    user, render and track stages are the step's own; encode, write and decode run on the source's worker
+    thread meanwhile (the last frame the worker finished)."""
     from wamrt.drivers.skeleton.sources.rendered import RenderedOptions, RenderedSource
 
     warm = 10
@@ -167,7 +169,8 @@ def measure_step(frames: int = 240, record: bool = True, seed: int = 0) -> dict[
                 if i >= warm:
                     totals.append(dt * 1e3)
                     for k in STAGES:
-                        stages[k].append(src.timings[k] * 1e3)
+                        stages[k].append(src.timings.get(k, 0.0) * 1e3)
+            src.flush()
         finally:
             src.close()
     step = percentiles(totals)

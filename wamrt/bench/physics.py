@@ -8,8 +8,6 @@ Targets (issue 4): >= 10x real time; IK <= 5 ms for 100 points.
 
 from __future__ import annotations
 
-import os
-import platform
 import statistics
 import time
 from datetime import UTC, datetime
@@ -24,7 +22,7 @@ from wamrt.backends.emulator.task_pass import KD, KP, task_line
 from wamrt.drivers.kinematics import ik, ik_tool_down
 from wamrt.errors import WamrtError
 
-from .common import version_of, write_json
+from .common import host_line, host_record, version_of, write_json
 
 
 def _rtf(scene: MujocoScene, seconds: float, controlled: bool) -> float:
@@ -61,6 +59,7 @@ def main(count: int = 50, seconds: float = 3.0, out: str = "bench/results/physic
     if count < 1 or seconds <= 0:
         raise WamrtError("bench physics needs count >= 1 and seconds > 0")
     print("wamrt bench physics: MuJoCo real-time factor at 1 kHz (one core), IK for 100 task points")
+    print(host_line(), flush=True)
     rtf: dict[str, dict[str, float]] = {}
     for name, make in (("one_arm_bottles", single_arm_scene), ("two_arms_bottles", dual_arm_scene)):
         rtf[name] = {}
@@ -76,13 +75,7 @@ def main(count: int = 50, seconds: float = 3.0, out: str = "bench/results/physic
     doc: dict[str, Any] = {
         "benchmark": "physics",
         "timestamp": datetime.now(UTC).isoformat(timespec="seconds"),
-        "host": {
-            "python": platform.python_version(),
-            "mujoco": version_of("mujoco"),
-            "numpy": np.__version__,
-            "cpus": os.cpu_count(),
-            "platform": platform.platform(),
-        },
+        "host": host_record(mujoco=version_of("mujoco")),
         "params": {"timestep_s": 1e-3, "simulated_s": seconds, "ik_points": len(points), "ik_reps": count},
         "real_time_factor": rtf,
         "ik_ms": {"closed_form": ik_closed, "with_fallback": ik_full},

@@ -18,7 +18,7 @@ from wamrt.demo import ARM, RIG, demo_rig, learn, play, recover
 from wamrt.errors import WamrtError
 from wamrt.messages import ArmState
 
-from .common import write_json
+from .common import host_line, host_record, write_json
 
 
 def rss_mib(pid: int) -> float:
@@ -78,9 +78,11 @@ async def soak(seconds: float, out: Path) -> dict[str, Any]:
 
 def main(count: int = 0, seconds: float = 1800.0, out: str = "bench/results/soak.json") -> int:
     print(f"wamrt bench soak: {seconds:.0f} s of interventions and learning on the emulator")
+    print(host_line(), flush=True)
     work = Path(out).with_suffix("")
     work.mkdir(parents=True, exist_ok=True)
     doc = asyncio.run(soak(seconds, work))
+    doc["host"] = host_record()
     print(f"  {len(doc['rounds'])} rounds, faults: {doc['faults'] or 'none'}; RSS growth (MiB, first vs last "
           f"quarter): " + ", ".join(f"{k} {v:+.1f}" for k, v in doc["rss_growth_mib"].items()))  # fmt: skip
     print(f"wrote {write_json(doc, out)}")

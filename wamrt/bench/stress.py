@@ -57,10 +57,16 @@ def pinned(n: int | None) -> Iterator[set[int]]:
 
 
 @contextlib.contextmanager
-def stressed(stress: str = "none", cpus: int | None = None) -> Iterator[dict[str, object]]:
-    """Both at once (pinning first, so the hogs share the pinned cores); what was applied, for the record."""
+def stressed(stress: str = "none", cpus: int | None = None, keep_awake: bool = False) -> Iterator[dict[str, object]]:
+    """Both at once (pinning first, so the hogs share the pinned cores), and optionally the cores kept awake
+    (:mod:`wamrt.idlepoll`); what was applied, for the record."""
+    from wamrt.idlepoll import keep_cores_awake
+
     if stress not in ("none", "cpu"):
         raise ValueError(f"unknown stress {stress!r} (none, cpu)")
     with pinned(cpus) as cores, contextlib.ExitStack() as stack:
         hogs = stack.enter_context(cpu_hogs()) if stress == "cpu" else []
-        yield {"stress": stress, "pinned_cores": sorted(cores) if cpus else None, "hog_processes": len(hogs)}
+        if keep_awake:
+            stack.enter_context(keep_cores_awake())
+        yield {"stress": stress, "pinned_cores": sorted(cores) if cpus else None, "hog_processes": len(hogs),
+               "cores_kept_awake": keep_awake}  # fmt: skip

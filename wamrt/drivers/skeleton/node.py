@@ -72,7 +72,7 @@ class SkeletonNode(Node):
 
     async def run(self) -> None:
         t0 = time.monotonic()
-        async for _ in self.ctx.every(1.0 / self.source.rate_hz):
+        async for _ in self.ctx.every(1.0 / self.source.rate_hz, catch_up=1):  # a slow frame is made up for
             t = time.monotonic() - t0
             for r in self.fsm_states.drain():
                 if r.msg is not None:

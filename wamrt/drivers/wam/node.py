@@ -107,7 +107,11 @@ class WamNode(Node):
 
     def _event(self, kind: str, text: str) -> None:  # the loop's thread
         if kind in ("timing", "refused"):
-            self.log.warning("%s", text) if kind == "refused" or "degraded" in text else self.log.info("%s", text)
+            if kind == "refused" or "degraded" in text or "without margin" in text:
+                self.log.warning("%s (on a VM whose idle cores halt, `wamrt idle-poll` helps: docs/realtime.md)",
+                                 text)  # fmt: skip
+            else:
+                self.log.info("%s", text)
             self.message = text
             self._set_status()
             o: WamOptions = self.ctx.options  # type: ignore[assignment]

@@ -24,7 +24,8 @@ def test_bench_reports_the_rendered_step_and_the_host(tmp_path: Path, capsys: py
     assert step["frames"] == 4 and step["record"] is True and step["frames_per_s"] > 0
     assert step["ms_per_frame"]["p50"] <= step["ms_per_frame"]["p99"]
     assert set(step["stages_ms"]) == {"user", "render", "encode", "write", "decode", "track"}
-    assert sum(v["mean"] for v in step["stages_ms"].values()) <= step["ms_per_frame"]["mean"]
+    own = ("user", "render", "track")  # the step's own stages; the codec's run on the source's worker thread
+    assert sum(step["stages_ms"][k]["mean"] for k in own) <= step["ms_per_frame"]["mean"]
     assert {"step_met", "step_aim_met"} <= set(doc["targets"])
 
 
