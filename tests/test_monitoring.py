@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from conftest import Daemon
 
-from wamrt.cli_codec import decode
+from wamrt.cli.codec import decode
 
 # zenoh-cli's console script: beside this interpreter (a venv that is not activated) or on PATH.
 _BESIDE = Path(sys.executable).parent / "zenoh"

@@ -32,10 +32,10 @@ if TYPE_CHECKING:
 
 BUILTIN_KINDS: dict[str, str] = {
     "system": "wamrt.nodes.system:SystemNode",
-    "emulator": "wamrt.backends.emulator.service:EmulatorNode",
+    "emulator": "wamrt.backends.emulator.node:EmulatorNode",
     "wam": "wamrt.drivers.wam.node:WamNode",
     "intervention": "wamrt.intervention.node:InterventionNode",
-    "trajectories": "wamrt.intervention.node:TrajectoriesNode",
+    "trajectories": "wamrt.trajectories.node:TrajectoriesNode",
     "skeleton": "wamrt.drivers.skeleton.node:SkeletonNode",
     "learner": "wamrt.learning.node:LearnerNode",
 }

@@ -12,8 +12,11 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 TaskName = Literal["single", "dual"]
+Array = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 TABLE_SIZE = 1.3  # m, square tabletop
 BOTTLE_RADIUS = 0.035
@@ -107,3 +110,42 @@ def task(name: str) -> Task:
         return TASKS[name]
     except KeyError:
         raise KeyError(f"unknown task {name!r} (known: {', '.join(TASKS)})") from None
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Box for directional points in the robot frame [m] (the experiment's geometry).
+
+    Robot frame: origin on the WAM's mounting plate (on the tabletop), x towards the table centre, z up;
+    z is the height above the tabletop.
+    """
+
+    x: tuple[float, float] = (0.25, 0.85)
+    y: tuple[float, float] = (-0.6, 0.6)
+    z: tuple[float, float] = (0.05, 0.5)
+
+    def __post_init__(self) -> None:
+        for name in ("x", "y", "z"):
+            lo, hi = getattr(self, name)
+            if not lo <= hi:
+                raise ValueError(f"workspace {name} range {lo}..{hi} is empty")
+
+    @property
+    def lower(self) -> Array:
+        return np.array([self.x[0], self.y[0], self.z[0]])
+
+    @property
+    def upper(self) -> Array:
+        return np.array([self.x[1], self.y[1], self.z[1]])
+
+
+TABLE_WORKSPACE = Workspace()
+
+
+def clamp_to_workspace(point: ArrayLike, workspace: Workspace = TABLE_WORKSPACE) -> tuple[Array, BoolArray]:
+    """Clamp robot-frame point(s) ``(..., 3)`` into *workspace* (the driver's target clamp).
+
+    Returns ``(point, was_clamped)``."""
+    p = np.asarray(point, dtype=float)
+    c = np.clip(p, workspace.lower, workspace.upper)
+    return c, np.asarray(np.any(c != p, axis=-1))

@@ -12,7 +12,7 @@ import time
 import can
 import numpy as np
 
-from wamrt.drivers.puck.units import Transforms
+from wamrt.arm.transmission import Transforms
 
 # Property IDs of the current firmware tables (§4.2, §4.4), written out rather than looked up.
 VERS, ROLE, STAT, MODE, GRPA, GRPB, GRPC, SAVE, LOAD, DEF = 0, 1, 5, 8, 26, 27, 28, 30, 31, 32

@@ -16,11 +16,11 @@ from conftest import EMULATE_RT, driver_nodes, free_port
 from wamrt import keys
 from wamrt.bus import Bus
 from wamrt.config import Config, NodeConfig, RuntimeConfig, ZenohConfig
-from wamrt.intervention.store import TrajectoryStore, sample_of
 from wamrt.messages import ArmState, InterventionState, PendantCommand, SafetyStatus
 from wamrt.runtime import Runtime
 from wamrt.session import tool_config
 from wamrt.task import SINGLE
+from wamrt.trajectories.store import TrajectoryStore, sample_of
 
 RIG = "loop"
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wamrt.drivers.skeleton.synthetic import SyntheticUser
+from wamrt.backends.user.synthetic import SyntheticUser
 from wamrt.intervention.fsm import InterventionFSM
 from wamrt.learning.reward import evaluate
 from wamrt.task import task

@@ -9,15 +9,15 @@ from pathlib import Path
 
 import numpy as np
 
+from wamrt.backends.user.model import corrected_sample
 from wamrt.bus import Bus
 from wamrt.config import ZenohConfig
-from wamrt.drivers.skeleton.user_model import corrected_sample
-from wamrt.intervention.store import TrajectoryStore, record_from_sample
 from wamrt.learning.reward import evaluate
 from wamrt.learning.sample import Sample
 from wamrt.messages import LearnProgress, LearnRequest, TrajectoryRecord
 from wamrt.session import tool_config
 from wamrt.task import SINGLE
+from wamrt.trajectories.store import TrajectoryStore, record_from_sample
 
 NODES = """
 [[nodes]]

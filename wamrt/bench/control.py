@@ -1,7 +1,7 @@
 """``wamrt bench control``: what one 2 ms cycle of the WAM driver's control law costs, numpy vs fast.
 
-Per call, in µs, on one thread: the numpy DH reference (:mod:`wamrt.drivers.kinematics`) against
-:class:`~wamrt.drivers.dynamics.ArmDynamics` (MuJoCo) for gravity, tool position, Jacobian and elbow
+Per call, in µs, on one thread: the numpy DH reference (:mod:`wamrt.arm.kinematics`) against
+:class:`~wamrt.arm.dynamics.ArmDynamics` (MuJoCo) for gravity, tool position, Jacobian and elbow
 points (wam7w; gravity for wam4 and wam7g too), then the whole :meth:`ArmController.update` in follow
 mode with a fresh target, ``dynamics="reference"`` against the default fast law. Both sides get the same
 inputs in alternating blocks (so load drift on a shared VM hits both alike); the largest difference of
@@ -18,12 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from wamrt.drivers import kinematics
-from wamrt.drivers.dynamics import ArmDynamics
-from wamrt.drivers.puck.units import Model
+from wamrt.arm import kinematics
+from wamrt.arm.dynamics import ArmDynamics
+from wamrt.arm.models import Model
+from wamrt.arm.params import arm_params
 from wamrt.drivers.wam import control
 from wamrt.drivers.wam.controller import ArmController
-from wamrt.drivers.wam_params import arm_params
 from wamrt.errors import WamrtError
 
 from .common import host_line, host_record, percentiles, write_json

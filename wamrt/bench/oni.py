@@ -153,7 +153,7 @@ def measure_step(frames: int = 240, record: bool = True, seed: int = 0) -> dict[
     timestamps, one frame after the other: per-frame and per-stage times (after 10 warm-up frames). The
     user, render and track stages are the step's own; encode, write and decode run on the source's worker
     thread meanwhile (the last frame the worker finished)."""
-    from wamrt.drivers.skeleton.sources.rendered import RenderedOptions, RenderedSource
+    from wamrt.backends.user.rendered_source import RenderedOptions, RenderedSource
 
     warm = 10
     with tempfile.TemporaryDirectory(prefix="wamrt-bench-oni-") as tmp:

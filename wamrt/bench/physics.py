@@ -16,10 +16,10 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from wamrt.arm.kinematics import ik, ik_tool_down
 from wamrt.backends.emulator.mujoco_model import dual_arm_scene, single_arm_scene
 from wamrt.backends.emulator.mujoco_plant import MujocoScene
 from wamrt.backends.emulator.task_pass import KD, KP, task_line
-from wamrt.drivers.kinematics import ik, ik_tool_down
 from wamrt.errors import WamrtError
 
 from .common import host_line, host_record, version_of, write_json

@@ -14,9 +14,9 @@ from pathlib import Path
 from typing import Any
 
 from wamrt import keys
-from wamrt.demo import ARM, RIG, demo_rig, learn, play, recover
 from wamrt.errors import WamrtError
 from wamrt.messages import ArmState
+from wamrt.rig.demo import ARM, RIG, demo_rig, learn, play, recover
 
 from .common import host_line, host_record, write_json
 

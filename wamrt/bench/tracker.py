@@ -1,7 +1,7 @@
 """``python -m wamrt.bench.tracker``: the depth hand tracker on rendered synthetic interventions.
 
 Each episode is a seeded synthetic user (single or dual task, one skill) against a robot that follows
-instantly (:func:`wamrt.drivers.skeleton.synthetic.simulate`); every frame is rendered by the body renderer
+instantly (:func:`wamrt.backends.user.synthetic.simulate`); every frame is rendered by the body renderer
 and tracked. Figures: median hand position error while the user is in the wheel posture or steering (target
 ≤ 3 cm), the raised-hand gesture detected over the user's raises (target ≥ 99 %), false triggers per 10
 minutes of steering (target ≤ 1), render and tracking frames/s (one core; tracking excludes decoding, the
@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from wamrt.drivers.skeleton.body import BodyRenderer, Scene
-from wamrt.drivers.skeleton.camera import DepthCamera
-from wamrt.drivers.skeleton.synthetic import (
+from wamrt.backends.user.body import BodyRenderer, Scene
+from wamrt.backends.user.model import min_jerk
+from wamrt.backends.user.synthetic import (
     SWAY,
     WHEEL_FORWARD_M,
     WHEEL_HALF_M,
@@ -29,8 +29,8 @@ from wamrt.drivers.skeleton.synthetic import (
     elbow_position,
     simulate,
 )
+from wamrt.drivers.skeleton.camera import DepthCamera
 from wamrt.drivers.skeleton.tracker import HandTracker
-from wamrt.drivers.skeleton.user_model import min_jerk
 
 from .common import host_line, host_record, version_of, write_json
 

@@ -1,2 +1,1 @@
-"""Drivers: the puck protocol (:mod:`wamrt.drivers.puck`), WAM kinematics, and (issues 5 and 6) the WAM
-driver and the skeleton sources."""
+"""The host's side of the hardware: the WAM driver (:mod:`.wam`) and the skeleton driver (:mod:`.skeleton`)."""

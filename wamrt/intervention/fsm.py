@@ -26,10 +26,9 @@ from typing import Literal
 
 import numpy as np
 
-from wamrt.drivers.wam.control import TABLE_WORKSPACE, Workspace, clamp_to_workspace
 from wamrt.learning.sample import Sample
 from wamrt.messages import SkeletonFrame
-from wamrt.task import Task
+from wamrt.task import TABLE_WORKSPACE, Task, Workspace, clamp_to_workspace
 
 Phase = Literal["idle", "approach", "execute", "posture", "follow", "connect", "done"]
 HAND_OF_ARM = ("right_hand", "left_hand")  # the task's first arm follows the right hand, the second the left

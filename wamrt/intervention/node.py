@@ -1,5 +1,4 @@
-"""The ``intervention`` node (Algorithm 1 between the skeleton source and the WAM drivers) and the
-``trajectories`` node (the durable store, queryable over zenoh).
+"""The ``intervention`` node: Algorithm 1 between the skeleton source and the WAM drivers.
 
 The intervention node plays a trajectory (the nominal straight line, or a stored one) at 10 Hz on
 ``wamrt/{rig}/arm/{arm}/target``, runs :class:`~.fsm.InterventionFSM` on the skeleton frames and gestures,
@@ -7,10 +6,6 @@ publishes ``wamrt/{rig}/intervention/state`` (on change and at 10 Hz), and when 
 ends, stores the three-segment sample with its indices, the tool path the arms really took (from their
 ``…/state``), the bottles the emulator saw knocked over and the reward of eq. 5. Commands on
 ``wamrt/{rig}/intervention/command``: start [trajectory id], pause, resume, abort.
-
-The trajectories node answers ``wamrt/{rig}/trajectories/list`` (:class:`TrajectoryList`) and
-``wamrt/{rig}/trajectories/get/<id>`` (:class:`TrajectoryRecord`), and ``…/save`` with a record as payload
-(another host's learner saving its result).
 """
 
 from __future__ import annotations
@@ -27,7 +22,6 @@ from wamrt import keys
 from wamrt.bus import Request
 from wamrt.errors import WamrtError
 from wamrt.intervention.fsm import FsmConfig, InterventionFSM
-from wamrt.intervention.store import TrajectoryStore, new_id, record_from_sample
 from wamrt.learning.reward import path_length
 from wamrt.messages import (
     ArmState,
@@ -38,11 +32,11 @@ from wamrt.messages import (
     InterventionState,
     SkeletonFrame,
     TrajectoryArm,
-    TrajectoryList,
     TrajectoryRecord,
 )
 from wamrt.node import Node
 from wamrt.task import Task, task
+from wamrt.trajectories.store import TrajectoryStore, new_id, record_from_sample
 
 Positive = Annotated[float, Meta(gt=0)]
 
@@ -261,39 +255,3 @@ class InterventionNode(Node):
         for group in ("targets", "arm_states"):
             for x in getattr(self, group, {}).values():
                 x.close()
-
-
-class StoreOptions(msgspec.Struct, forbid_unknown_fields=True):
-    store_dir: str | None = None
-
-
-class TrajectoriesNode(Node):
-    kind = "trajectories"
-    Options = StoreOptions
-
-    async def configure(self) -> None:
-        self.store = TrajectoryStore.for_config(self.ctx.config, self.ctx.options.store_dir)  # type: ignore[attr-defined]
-
-    async def start(self) -> None:
-        self.queries = self.ctx.bus.queryable(keys.trajectories(self.ctx.rig, "**"), TrajectoryRecord)
-
-    async def _answer(self, req: Request[TrajectoryRecord]) -> TrajectoryList | TrajectoryRecord:
-        prefix = keys.trajectories(self.ctx.rig, "")
-        what = req.key.removeprefix(prefix)
-        if what == "list":
-            return TrajectoryList(items=self.store.summaries(req.parameters.get("kind")))
-        if what.startswith("get/"):
-            return await asyncio.to_thread(self.store.load, what.removeprefix("get/"))
-        if what == "save":
-            if req.msg is None:
-                raise WamrtError("save needs a TrajectoryRecord payload")
-            await asyncio.to_thread(self.store.save, req.msg)
-            return req.msg
-        raise WamrtError(f"unknown trajectory query {what!r} (list, get/<id>, save)")
-
-    async def run(self) -> None:
-        await self.queries.serve(self._answer)
-
-    async def stop(self) -> None:
-        if getattr(self, "queries", None) is not None:
-            self.queries.close()

@@ -107,9 +107,9 @@ _TABLE_IDS = {"al": 2, "hgal": 3}
 def user_samples(
     task: Task, n: int, rng: np.random.Generator, familiarity: float | Sequence[float] = 1.0
 ) -> list[Sample]:
-    """*n* corrections by the synthetic user of :mod:`wamrt.drivers.skeleton.user_model` (the same person the
+    """*n* corrections by the synthetic user of :mod:`wamrt.backends.user.model` (the same person the
     skeleton source renders), trial k at ``familiarity[k]`` (0: first time, 1: practised), per arm."""
-    from wamrt.drivers.skeleton.user_model import corrected_sample, skill_at
+    from wamrt.backends.user.model import corrected_sample, skill_at
 
     levels = [float(familiarity)] * n if np.isscalar(familiarity) else [float(f) for f in familiarity]  # type: ignore[arg-type]
     out = []

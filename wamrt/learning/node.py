@@ -24,11 +24,11 @@ from msgspec import Meta
 from wamrt import keys
 from wamrt.bus import Request
 from wamrt.errors import WamrtError
-from wamrt.intervention.store import TrajectoryStore, new_id
 from wamrt.learning.worker import exit_with_parent, learn
 from wamrt.messages import LearnProgress, LearnRequest, TrajectoryArm, TrajectoryRecord
 from wamrt.node import Node
 from wamrt.task import task as task_by_name
+from wamrt.trajectories.store import TrajectoryStore, new_id
 
 
 class LearnerOptions(msgspec.Struct, forbid_unknown_fields=True):

@@ -10,14 +10,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from wamrt.arm.transmission import j2mp
 from wamrt.backends.emulator.arm import EmulatedArm
 from wamrt.backends.emulator.mujoco_model import dual_arm_scene, single_arm_scene
 from wamrt.backends.emulator.mujoco_plant import MujocoScene
 from wamrt.backends.emulator.plant import JointDynamicsPlant
-from wamrt.drivers.puck import frames
-from wamrt.drivers.puck.ids import Group, host_to, host_to_group
-from wamrt.drivers.puck.properties import Stat
-from wamrt.drivers.puck.units import j2mp
+from wamrt.puck import frames
+from wamrt.puck.ids import Group, host_to, host_to_group
+from wamrt.puck.properties import Stat
 from wamrt.smallmat import extrapolated_map, linear_map
 
 GET_P = host_to_group(Group.WAM)

@@ -6,7 +6,7 @@ import time
 
 from helpers.scripted_host import MODE, SM, SM_PEN, SM_VL1, SM_VL2, SM_ZERO, STAT, ScriptedHost, start_up
 
-from wamrt.drivers.puck.pendant import Buttons, Level, PendantState
+from wamrt.puck.pendant import Buttons, Level, PendantState
 
 
 def active(rig, **kwargs):

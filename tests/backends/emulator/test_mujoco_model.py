@@ -6,10 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
+from wamrt.arm.kinematics import frames
+from wamrt.arm.params import SHOULDER_HEIGHT, arm_params
 from wamrt.backends.emulator.mujoco_model import ArmPlacement, SceneSpec, compile_scene, dual_arm_scene
 from wamrt.backends.emulator.mujoco_plant import MujocoScene
-from wamrt.drivers.kinematics import frames
-from wamrt.drivers.wam_params import SHOULDER_HEIGHT, arm_params
 
 
 def _body_pose(m: mujoco.MjModel, d: mujoco.MjData, name: str) -> np.ndarray:
@@ -82,7 +82,7 @@ def test_a_bottle_pushed_over_counts_as_knocked() -> None:
 
 
 def test_the_scene_model_has_the_kinematic_gravity_model() -> None:
-    from wamrt.drivers.kinematics import gravity_torques
+    from wamrt.arm.kinematics import gravity_torques
 
     scene = MujocoScene(SceneSpec(table=False))
     plant = scene.arms["arm1"]

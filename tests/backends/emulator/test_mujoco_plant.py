@@ -10,13 +10,13 @@ import can
 import numpy as np
 from helpers.scripted_host import MODE, SM, ScriptedHost, start_up
 
+from wamrt.arm.kinematics import gravity_torques
+from wamrt.arm.transmission import Transforms
 from wamrt.backends.emulator.arm import EmulatedArm
 from wamrt.backends.emulator.link import BusLink
 from wamrt.backends.emulator.mujoco_model import dual_arm_scene, single_arm_scene
 from wamrt.backends.emulator.mujoco_plant import MujocoScene
-from wamrt.drivers.kinematics import gravity_torques
-from wamrt.drivers.puck.frames import saturate_torque
-from wamrt.drivers.puck.units import Transforms
+from wamrt.puck.frames import saturate_torque
 
 _channels = itertools.count()
 HOLD_POSE = np.array([0.0, -1.0, 0.0, 2.0, 0.0, 0.5, 0.0])  # leaning back: ~16 N·m of gravity on J2

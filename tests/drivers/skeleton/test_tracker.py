@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wamrt.drivers.skeleton.body import BodyRenderer, Scene
+from wamrt.backends.user.body import BodyRenderer, Scene
+from wamrt.backends.user.synthetic import SyntheticUser, Tick, simulate
 from wamrt.drivers.skeleton.camera import DepthCamera
-from wamrt.drivers.skeleton.synthetic import SyntheticUser, Tick, simulate
 from wamrt.drivers.skeleton.tracker import HandTracker, RaiseDetector, TrackResult
 from wamrt.messages import SkeletonFrame
 

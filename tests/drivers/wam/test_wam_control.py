@@ -10,12 +10,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from wamrt.drivers import kinematics as kin
-from wamrt.drivers.dynamics import ArmDynamics, ReferenceDynamics
-from wamrt.drivers.puck.units import Model
+from wamrt.arm import kinematics as kin
+from wamrt.arm.dynamics import ArmDynamics, ReferenceDynamics
+from wamrt.arm.frames import base_to_robot, robot_to_base
+from wamrt.arm.models import Model
+from wamrt.arm.params import HOME, HOME_7G, JOINT_LOWER, JOINT_UPPER, SHOULDER_HEIGHT, TORQUE_LIMIT, arm_params
 from wamrt.drivers.wam import control as ctl
 from wamrt.drivers.wam.controller import ArmController
-from wamrt.drivers.wam_params import HOME, HOME_7G, JOINT_LOWER, JOINT_UPPER, SHOULDER_HEIGHT, TORQUE_LIMIT, arm_params
+from wamrt.task import TABLE_WORKSPACE, Workspace, clamp_to_workspace
 
 DT = 0.002  # the driver's 2 ms cycle (DESIGN §5)
 TASK_Z = 0.15  # tool plate above the tabletop (DESIGN §4)
@@ -243,34 +245,34 @@ def test_joint_torques_bounds(err, derr, grav):
 
 def test_workspace_clamp_clamps_and_flags():
     inside = np.array([0.5, 0.1, TASK_Z])
-    p, flag = ctl.clamp_to_workspace(inside)
+    p, flag = clamp_to_workspace(inside)
     np.testing.assert_array_equal(p, inside)
     assert not flag
     pts = np.array([[1.2, 0.0, TASK_Z], [0.5, -0.9, TASK_Z], [0.5, 0.0, -0.1], [0.0, 2.0, 3.0], inside])
-    p, flag = ctl.clamp_to_workspace(pts)
+    p, flag = clamp_to_workspace(pts)
     np.testing.assert_allclose(p[:4], [[0.85, 0, TASK_Z], [0.5, -0.6, TASK_Z], [0.5, 0, 0.05], [0.25, 0.6, 0.5]])
     np.testing.assert_array_equal(flag, [True, True, True, True, False])
-    ws = ctl.Workspace(x=(0.4, 0.6), y=(-0.1, 0.1), z=(0.1, 0.2))
-    p, flag = ctl.clamp_to_workspace([0.5, 0.5, 0.5], ws)
+    ws = Workspace(x=(0.4, 0.6), y=(-0.1, 0.1), z=(0.1, 0.2))
+    p, flag = clamp_to_workspace([0.5, 0.5, 0.5], ws)
     np.testing.assert_allclose(p, [0.5, 0.1, 0.2])
     assert flag
     with pytest.raises(ValueError):
-        ctl.Workspace(x=(1.0, 0.0))
+        Workspace(x=(1.0, 0.0))
 
 
 def test_robot_and_base_frames():
     p = np.array([0.5, 0.2, TASK_Z])
-    np.testing.assert_allclose(ctl.robot_to_base(p), [0.5, 0.2, TASK_Z - SHOULDER_HEIGHT])
-    np.testing.assert_allclose(ctl.base_to_robot(ctl.robot_to_base(p)), p)
+    np.testing.assert_allclose(robot_to_base(p), [0.5, 0.2, TASK_Z - SHOULDER_HEIGHT])
+    np.testing.assert_allclose(base_to_robot(robot_to_base(p)), p)
 
 
 @given(st.lists(st.floats(-5, 5), min_size=3, max_size=3))
 def test_workspace_clamp_properties(point):
-    p, flag = ctl.clamp_to_workspace(point)
-    ws = ctl.TABLE_WORKSPACE
+    p, flag = clamp_to_workspace(point)
+    ws = TABLE_WORKSPACE
     assert np.all((p >= ws.lower) & (p <= ws.upper))
     assert bool(flag) == (not np.array_equal(p, point))
-    p2, flag2 = ctl.clamp_to_workspace(p)
+    p2, flag2 = clamp_to_workspace(p)
     np.testing.assert_array_equal(p2, p)
     assert not flag2
 
@@ -283,19 +285,19 @@ def test_goal_from_point_on_the_task_line():
     goals, ok = ctl.goal_from_point(pts, "wam7w", READY)
     assert ok.all()
     tool = kin.fk(goals)
-    np.testing.assert_allclose(ctl.base_to_robot(tool[..., :3, 3]), pts, atol=1e-6)
+    np.testing.assert_allclose(base_to_robot(tool[..., :3, 3]), pts, atol=1e-6)
     np.testing.assert_allclose(tool[..., :3, 2], np.broadcast_to(kin.DOWN, pts.shape), atol=1e-9)
     assert kin.within_limits(goals).all()
     for p in pts[::10]:  # one point at a time, as the driver does
         q, ok1 = ctl.goal_from_point(p, "wam7w", READY)
         assert ok1
-        np.testing.assert_allclose(ctl.base_to_robot(kin.tool_position(q)), p, atol=1e-6)
+        np.testing.assert_allclose(base_to_robot(kin.tool_position(q)), p, atol=1e-6)
 
 
 def test_goal_from_point_clamps_first():
     q, ok = ctl.goal_from_point([0.5, -0.2, -0.3], "wam7w", READY)  # below the table
     assert ok
-    np.testing.assert_allclose(ctl.base_to_robot(kin.tool_position(q)), [0.5, -0.2, 0.05], atol=1e-6)
+    np.testing.assert_allclose(base_to_robot(kin.tool_position(q)), [0.5, -0.2, 0.05], atol=1e-6)
 
 
 def test_goal_from_point_keeps_yaw_and_the_current_goal_on_failure():

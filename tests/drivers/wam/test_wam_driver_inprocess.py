@@ -10,17 +10,17 @@ import can
 import numpy as np
 import pytest
 
+from wamrt.arm.kinematics import tool_position
+from wamrt.arm.params import SHOULDER_HEIGHT
 from wamrt.backends.emulator.arm import EmulatedArm
 from wamrt.backends.emulator.link import BusLink
 from wamrt.backends.emulator.mujoco_model import single_arm_scene
 from wamrt.backends.emulator.mujoco_plant import MujocoScene
-from wamrt.drivers.kinematics import tool_position
-from wamrt.drivers.puck.properties import SafetyMode
 from wamrt.drivers.wam.controller import ArmController
 from wamrt.drivers.wam.loop import ControlLoop
 from wamrt.drivers.wam.puckbus import PuckBus
 from wamrt.drivers.wam.startup import StartupConfig, StartupError, start_up
-from wamrt.drivers.wam_params import SHOULDER_HEIGHT
+from wamrt.puck.properties import SafetyMode
 
 _channels = itertools.count()
 FAST = StartupConfig(wake_settle_s=0.1, idle_timeout_s=5.0, enumerate_window_s=0.005)  # not the window under test

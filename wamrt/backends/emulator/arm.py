@@ -23,16 +23,17 @@ from collections.abc import Callable
 
 import numpy as np
 
-from wamrt.backends.emulator.node import EmulatedNode, Frame
+from wamrt.arm.models import Model, dof
+from wamrt.arm.params import arm_params
+from wamrt.arm.transmission import Transforms
+from wamrt.backends.emulator.device import EmulatedNode, Frame
 from wamrt.backends.emulator.plant import JointDynamicsPlant, Plant
 from wamrt.backends.emulator.puck import EmulatedPuck
 from wamrt.backends.emulator.safety import EmulatedSafetyModule
-from wamrt.drivers.puck import frames
-from wamrt.drivers.puck.ids import SAFETY_ID, decode_id, encode_id
-from wamrt.drivers.puck.pendant import PendantState
-from wamrt.drivers.puck.properties import SafetyMode
-from wamrt.drivers.puck.units import Model, Transforms, dof
-from wamrt.drivers.wam_params import arm_params
+from wamrt.puck import frames
+from wamrt.puck.ids import SAFETY_ID, decode_id, encode_id
+from wamrt.puck.pendant import PendantState
+from wamrt.puck.properties import SafetyMode
 
 log = logging.getLogger("wamrt.emulator")
 

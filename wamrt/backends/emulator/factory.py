@@ -2,24 +2,20 @@
 
 from __future__ import annotations
 
-from wamrt.drivers.puck.properties import ROLE_ABSOLUTE_ENCODER, Role
-from wamrt.drivers.puck.units import Model
+from wamrt.arm.models import Model
+from wamrt.arm.params import arm_params
+from wamrt.puck.properties import ROLE_ABSOLUTE_ENCODER, Role
 
 MOTOR_ROLE = Role.TATER | ROLE_ABSOLUTE_ENCODER  # 0x0100: a WAM motor puck with absolute encoder
 SAFETY_ROLE = int(Role.SAFETY)
 
-_IPNM = [2700, 2700, 2700, 2700, 6500, 6500, 17474]
-_MT = [4860, 4860, 4860, 4320, 3900, 3900, 1600]
-_POLES = [12, 12, 12, 12, 8, 8, 6]
 
 
 def motor_defaults(node_id: int, model: Model) -> dict[str, int]:
     """btutil's factory values for WAM puck *node_id* (1-7)."""
     i = node_id - 1
     upper = node_id >= 5
-    poles = _POLES[i]
-    if model == "wam7g" and node_id == 7:
-        poles = 8  # gimbals: libbarrett tells wrist from gimbals by puck 7's POLES (§10 step 6)
+    arm = arm_params(model)  # IPNM, MT, POLES: the arm's record (wam7g's puck 7 has 8 poles, §10 step 6)
     return {
         "SN": 1000 + node_id,
         "ERROR": 0,
@@ -31,11 +27,11 @@ def motor_defaults(node_id: int, model: Model) -> dict[str, int]:
         "GRPB": 2 if upper else 1,
         "GRPC": 4,
         "CTS": 4096,
-        "IPNM": _IPNM[i],
-        "MT": _MT[i],
+        "IPNM": int(arm.ipnm[i]),
+        "MT": int(arm.max_torque[i]),
         "PIDX": node_id - 4 if upper else node_id,
         "JIDX": node_id,
-        "POLES": poles,
+        "POLES": int(arm.poles[i]),
         "IKP": 4096 if upper else 8192,
         "IKI": 819 if upper else 3276,
         "IKCOR": 819 if upper else 1638,

@@ -1,5 +1,5 @@
 """The MuJoCo model of the paper's scene, generated with ``mujoco.MjSpec``: the WAMs from
-:mod:`wamrt.drivers.wam_mjcf` (bodies from :mod:`wamrt.drivers.wam_params`, the numbers the kinematics
+:mod:`wamrt.arm.mjcf` (bodies from :mod:`wamrt.arm.params`, the numbers the kinematics
 code uses too; the driver builds its bare arm from the same module), placed on the table.
 
 Scene (DESIGN.md §4): tabletop at z = 0, 1.3 m × 1.3 m; each WAM's mounting plate on the tabletop,
@@ -13,12 +13,12 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from wamrt.drivers.puck.units import Model
-from wamrt.drivers.wam_mjcf import ARM_CONAFFINITY as ARM_CONAFFINITY  # re-exported: the arm's, since the move
-from wamrt.drivers.wam_mjcf import ARM_CONTYPE as ARM_CONTYPE
-from wamrt.drivers.wam_mjcf import TOOL_RADIUS as TOOL_RADIUS
-from wamrt.drivers.wam_mjcf import add_arm_bodies
-from wamrt.drivers.wam_params import SHOULDER_HEIGHT
+from wamrt.arm.mjcf import ARM_CONAFFINITY as ARM_CONAFFINITY  # re-exported: the arm's, since the move
+from wamrt.arm.mjcf import ARM_CONTYPE as ARM_CONTYPE
+from wamrt.arm.mjcf import TOOL_RADIUS as TOOL_RADIUS
+from wamrt.arm.mjcf import add_arm_bodies
+from wamrt.arm.models import Model
+from wamrt.arm.params import SHOULDER_HEIGHT
 
 TABLE_SIZE = 1.3
 BOTTLE_RADIUS = 0.035
@@ -96,7 +96,7 @@ def dual_arm_scene(timestep: float = 1e-3, bottles: bool = True, only: str | Non
 
 def add_arm(spec: mujoco.MjSpec, place: ArmPlacement) -> None:
     """The WAM *place* describes, as a chain of bodies ``{name}/link1..n`` under ``{name}/base``
-    (:func:`wamrt.drivers.wam_mjcf.add_arm_bodies`, with the base tower on the mounting plate)."""
+    (:func:`wamrt.arm.mjcf.add_arm_bodies`, with the base tower on the mounting plate)."""
     shoulder = (place.pos[0], place.pos[1], place.pos[2] + SHOULDER_HEIGHT)
     add_arm_bodies(spec, place.model, f"{place.name}/", shoulder, place.yaw)
 

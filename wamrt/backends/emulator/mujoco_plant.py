@@ -19,10 +19,10 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 
+from wamrt.arm.params import arm_params
+from wamrt.arm.transmission import j2mp
 from wamrt.backends.emulator.mujoco_model import SceneSpec, compile_scene
 from wamrt.backends.emulator.plant import Array, Plant, ahead_of
-from wamrt.drivers.puck.units import j2mp
-from wamrt.drivers.wam_params import arm_params
 from wamrt.smallmat import extrapolated_map
 
 BRAKE_DAMPING = np.array([40.0, 40.0, 20.0, 20.0, 3.0, 3.0, 0.5])  # N·m·s while a motor is braked

@@ -13,8 +13,9 @@ from abc import ABC, abstractmethod
 import numpy as np
 from numpy.typing import NDArray
 
-from wamrt.drivers.puck.units import Model, dof, j2mp
-from wamrt.drivers.wam_params import HOME, JOINT_LOWER, JOINT_UPPER
+from wamrt.arm.models import Model, dof
+from wamrt.arm.params import HOME, JOINT_LOWER, JOINT_UPPER
+from wamrt.arm.transmission import j2mp
 from wamrt.smallmat import extrapolated_map
 
 Array = NDArray[np.float64]

@@ -10,11 +10,11 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+from wamrt.backends.emulator.device import EmulatedNode, Frame
 from wamrt.backends.emulator.factory import MOTOR_ROLE, motor_defaults
-from wamrt.backends.emulator.node import EmulatedNode, Frame
-from wamrt.drivers.puck import frames
-from wamrt.drivers.puck.ids import Group, reply_id
-from wamrt.drivers.puck.properties import MotorMode, PuckType, Stat
+from wamrt.puck import frames
+from wamrt.puck.ids import Group, reply_id
+from wamrt.puck.properties import MotorMode, PuckType, Stat
 
 if TYPE_CHECKING:
     from wamrt.backends.emulator.arm import EmulatedArm

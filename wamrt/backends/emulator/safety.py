@@ -18,14 +18,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from wamrt.arm.kinematics import elbow_points
+from wamrt.backends.emulator.device import EmulatedNode, Frame
 from wamrt.backends.emulator.factory import SAFETY_ROLE, safety_defaults
-from wamrt.backends.emulator.node import EmulatedNode, Frame
-from wamrt.drivers.kinematics import elbow_points
-from wamrt.drivers.puck import frames
-from wamrt.drivers.puck.ids import SAFETY_ID, Group, encode_id
-from wamrt.drivers.puck.pendant import Buttons, Level, PendantState
-from wamrt.drivers.puck.properties import PuckType, SafetyMode, Stat
-from wamrt.drivers.puck.units import q412_to_velocity
+from wamrt.puck import frames
+from wamrt.puck.ids import SAFETY_ID, Group, encode_id
+from wamrt.puck.pendant import Buttons, Level, PendantState
+from wamrt.puck.properties import PuckType, SafetyMode, Stat
+from wamrt.puck.units import q412_to_velocity
 
 if TYPE_CHECKING:
     from wamrt.backends.emulator.arm import EmulatedArm

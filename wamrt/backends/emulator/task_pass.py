@@ -13,9 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from wamrt.arm.kinematics import ik
+from wamrt.arm.params import SHOULDER_HEIGHT
 from wamrt.backends.emulator.mujoco_plant import MujocoArmPlant, MujocoScene
-from wamrt.drivers.kinematics import ik
-from wamrt.drivers.wam_params import SHOULDER_HEIGHT
 
 A1, B1 = (0.5, 0.4), (0.5, -0.4)
 TASK_HEIGHT = 0.15  # tool plate above the tabletop (DESIGN.md §4)

@@ -17,10 +17,10 @@ from wamrt.messages import GestureEvent, InterventionState, SkeletonFrame
 Step = tuple[SkeletonFrame | None, list[GestureEvent]]
 
 SOURCES: dict[str, str] = {
-    "synthetic": "wamrt.drivers.skeleton.sources.synthetic:SyntheticSource",
+    "synthetic": "wamrt.backends.user.synthetic_source:SyntheticSource",
     "oni": "wamrt.drivers.skeleton.sources.oni:OniSource",
     "jsonl": "wamrt.drivers.skeleton.sources.jsonl:JsonlSource",
-    "rendered": "wamrt.drivers.skeleton.sources.rendered:RenderedSource",
+    "rendered": "wamrt.backends.user.rendered_source:RenderedSource",
 }
 
 

@@ -6,7 +6,7 @@ reference with the second-order attractor of eq. 1, ``p̈ = Kp·(g − p) − Kd
 plus gravity compensation (:func:`joint_torques`). Moves to a joint pose use a trapezoidal profile
 (:func:`trapezoid`, :func:`sample`). No hidden state: every function takes its state and returns the new
 one. Per-joint arrays have length n (7, or 4 for wam4) and broadcast over leading dimensions. The WAM's
-numbers come from :mod:`wamrt.drivers.wam_params`; the libbarrett gains, which it lacks, are defined here.
+numbers, libbarrett's gains among them, come from :mod:`wamrt.arm.params`.
 
 The numpy functions are the reference. The ``*_floats`` functions are their one-pose forms over Python
 floats, for the 2 ms loop: the same arithmetic in the same order (so the same results, to rounding), about
@@ -22,19 +22,25 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from wamrt.drivers import kinematics
-from wamrt.drivers.puck.units import Model, dof
-from wamrt.drivers.wam_params import JOINT_LOWER, JOINT_UPPER, SHOULDER_HEIGHT, TORQUE_LIMIT
+from wamrt.arm import kinematics
+from wamrt.arm.frames import robot_to_base
+from wamrt.arm.models import Model, dof
+from wamrt.arm.params import (
+    CONTROL_SIGNAL_LIMIT,
+    JOINT_LOWER,
+    JOINT_UPPER,
+    KD,
+    KP,
+    TORQUE_LIMIT,
+    arm_params,
+)
+from wamrt.arm.params import VELOCITY_FILTER_OMEGA as VELOCITY_FILTER
+from wamrt.task import TABLE_WORKSPACE, Workspace, clamp_to_workspace
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-# libbarrett config/wam7w.conf joint_position_control (wam-model.md §2.7) and the controllers'
-# control_signal_limit [N·m] (§2.5).
-KP_7W = (900.0, 2500.0, 600.0, 500.0, 50.0, 50.0, 8.0)
-KD_7W = (10.0, 20.0, 5.0, 2.0, 0.5, 0.5, 0.05)
-CONTROL_SIGNAL_LIMIT_7W = (25.0, 20.0, 15.0, 15.0, 5.0, 5.0, 5.0)
-VELOCITY_FILTER_OMEGA = 180.0  # libbarrett joint_velocity_filter low-pass [rad/s] (§2.7)
+VELOCITY_FILTER_OMEGA = VELOCITY_FILTER  # libbarrett joint_velocity_filter low-pass [rad/s] (§2.7)
 ATTRACTOR_KP = 25.0  # eq. 1 stiffness [s⁻²]: ω = 5 rad/s
 ATTRACTOR_VMAX = 1.0  # joint-reference speed limit [rad/s] (IRI MoveIt's 1.0 rad/s, §2.4)
 # Joint-reference acceleration limit [rad/s²]. Eq. 1 alone starts a 1.5 rad move with Kp·Δq ≈ 37 rad/s²:
@@ -59,9 +65,9 @@ def _frozen(values: ArrayLike) -> Array:
 class Gains:
     """Joint PD gains and the PD output clamp (libbarrett joint_position_control, wam-model.md §2.5, §2.7)."""
 
-    kp: Array = field(default_factory=lambda: _frozen(KP_7W))  # [N·m/rad]
-    kd: Array = field(default_factory=lambda: _frozen(KD_7W))  # [N·m·s/rad]
-    limit: Array = field(default_factory=lambda: _frozen(CONTROL_SIGNAL_LIMIT_7W))  # control_signal_limit [N·m]
+    kp: Array = field(default_factory=lambda: _frozen(KP))  # [N·m/rad]
+    kd: Array = field(default_factory=lambda: _frozen(KD))  # [N·m·s/rad]
+    limit: Array = field(default_factory=lambda: _frozen(CONTROL_SIGNAL_LIMIT))  # control_signal_limit [N·m]
 
     def __post_init__(self) -> None:
         for name in ("kp", "kd", "limit"):
@@ -77,7 +83,8 @@ class Gains:
     def for_model(cls, model: Model = "wam7w") -> Gains:
         """wam7w's gains for the first ``dof(model)`` joints (J1-J4 for wam4)."""
         n = dof(model)
-        return cls(kp=KP_7W[:n], kd=KD_7W[:n], limit=CONTROL_SIGNAL_LIMIT_7W[:n])
+        arm = arm_params(model)
+        return cls(kp=arm.kp[:n], kd=arm.kd[:n], limit=arm.control_signal_limit[:n])
 
 
 # ------------------------------------------------------------------------------------ velocity filter
@@ -348,53 +355,6 @@ def scale_step(
 
 
 # ----------------------------------------------------------------------------------------- workspace
-
-
-@dataclass(frozen=True)
-class Workspace:
-    """Box for directional points in the robot frame [m] (DESIGN §4).
-
-    Robot frame: origin on the WAM's mounting plate (on the tabletop), x towards the table centre, z up;
-    z is the height above the tabletop.
-    """
-
-    x: tuple[float, float] = (0.25, 0.85)
-    y: tuple[float, float] = (-0.6, 0.6)
-    z: tuple[float, float] = (0.05, 0.5)
-
-    def __post_init__(self) -> None:
-        for name in ("x", "y", "z"):
-            lo, hi = getattr(self, name)
-            if not lo <= hi:
-                raise ValueError(f"workspace {name} range {lo}..{hi} is empty")
-
-    @property
-    def lower(self) -> Array:
-        return np.array([self.x[0], self.y[0], self.z[0]])
-
-    @property
-    def upper(self) -> Array:
-        return np.array([self.x[1], self.y[1], self.z[1]])
-
-
-TABLE_WORKSPACE = Workspace()
-
-
-def clamp_to_workspace(point: ArrayLike, workspace: Workspace = TABLE_WORKSPACE) -> tuple[Array, BoolArray]:
-    """Clamp robot-frame point(s) ``(..., 3)`` into *workspace* (DESIGN §5). Returns ``(point, was_clamped)``."""
-    p = np.asarray(point, dtype=float)
-    c = np.clip(p, workspace.lower, workspace.upper)
-    return c, np.asarray(np.any(c != p, axis=-1))
-
-
-def robot_to_base(point: ArrayLike) -> Array:
-    """Robot-frame point(s) → libbarrett base frame (shoulder centre, SHOULDER_HEIGHT up; wam-model.md §0)."""
-    return np.asarray(point, dtype=float) - np.array([0.0, 0.0, SHOULDER_HEIGHT])
-
-
-def base_to_robot(point: ArrayLike) -> Array:
-    """libbarrett base-frame point(s) → robot frame (inverse of :func:`robot_to_base`)."""
-    return np.asarray(point, dtype=float) + np.array([0.0, 0.0, SHOULDER_HEIGHT])
 
 
 def goal_from_point(

@@ -8,10 +8,10 @@ part clamped to control_signal_limit and the total to the joint torque limits
 tracks the measured position, so activation holds the arm where it is.
 
 Two implementations of one control law, picked by ``dynamics=``: ``"mujoco"`` (the default) takes gravity
-and the elbow points from :class:`~wamrt.drivers.dynamics.ArmDynamics` and runs the per-joint arithmetic
+and the elbow points from :class:`~wamrt.arm.dynamics.ArmDynamics` and runs the per-joint arithmetic
 over Python floats (``control.*_floats``), reusing the previous reference's elbow points; ``"reference"``
-is the numpy code of :mod:`~wamrt.drivers.wam.control` and :mod:`~wamrt.drivers.kinematics`, which the
-first must match (to 1e-9, ``docs/dynamics.md``); any other :class:`~wamrt.drivers.dynamics.Dynamics`
+is the numpy code of :mod:`~wamrt.drivers.wam.control` and :mod:`~wamrt.arm.kinematics`, which the
+first must match (to 1e-9, ``docs/dynamics.md``); any other :class:`~wamrt.arm.dynamics.Dynamics`
 object runs the fast law on that object's gravity and elbow points.
 
 Commands come from other threads (zenoh callbacks, the node); the loop thread calls :meth:`update`. The
@@ -27,11 +27,12 @@ from typing import Literal
 
 import numpy as np
 
-from wamrt.drivers.dynamics import ArmDynamics, Dynamics, DynamicsChoice, ReferenceDynamics
-from wamrt.drivers.kinematics import elbow_points, gravity_torques
-from wamrt.drivers.puck.units import Model
+from wamrt.arm.dynamics import ArmDynamics, Dynamics, DynamicsChoice, ReferenceDynamics
+from wamrt.arm.kinematics import elbow_points, gravity_torques
+from wamrt.arm.models import Model
+from wamrt.arm.params import TORQUE_LIMIT, arm_params
 from wamrt.drivers.wam import control
-from wamrt.drivers.wam_params import TORQUE_LIMIT, arm_params
+from wamrt.task import TABLE_WORKSPACE, Workspace, clamp_to_workspace
 
 Mode = Literal["hold", "follow", "move"]
 JointVector = np.ndarray | list[float]  # the fast law keeps its reference as lists of floats
@@ -47,8 +48,8 @@ class TargetReport:
 
 class ArmController:
     """The arm's control law and its state. ``dynamics``: ``"mujoco"`` (the default: the fast law on an
-    :class:`~wamrt.drivers.dynamics.ArmDynamics` of its own, used by :meth:`update` only), ``"reference"``
-    (the numpy code) or any object with the four :class:`~wamrt.drivers.dynamics.Dynamics` methods (the
+    :class:`~wamrt.arm.dynamics.ArmDynamics` of its own, used by :meth:`update` only), ``"reference"``
+    (the numpy code) or any object with the four :class:`~wamrt.arm.dynamics.Dynamics` methods (the
     fast law on its gravity and elbow points); ``fast`` says which law :meth:`update` runs."""
 
     def __init__(
@@ -62,7 +63,7 @@ class ArmController:
         target_timeout: float = 0.5,
         far_goal: float = 0.5,  # rad: a goal further than this from the reference is approached at moveTo's
         # 0.5 rad/s and 0.5 rad/s² (a big move passes the shoulder singularity at J2 = 0 on its way to the table)
-        workspace: control.Workspace = control.TABLE_WORKSPACE,
+        workspace: Workspace = TABLE_WORKSPACE,
         clock=time.monotonic,  # type: ignore[no-untyped-def]
         dynamics: DynamicsChoice | Dynamics = "mujoco",
     ) -> None:
@@ -109,7 +110,7 @@ class ArmController:
     # -- commands (any thread) -------------------------------------------------------------------
     def set_point(self, point: np.ndarray) -> TargetReport:
         """A directional point (robot frame, metres): follow the IK of it (clamped to the workspace)."""
-        clamped_point, clamped = control.clamp_to_workspace(np.asarray(point, dtype=float), self.workspace)
+        clamped_point, clamped = clamp_to_workspace(np.asarray(point, dtype=float), self.workspace)
         with self._lock:
             q_now = self.last_q if self.last_q is not None else self.home
             previous = self._goal

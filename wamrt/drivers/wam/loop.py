@@ -38,12 +38,13 @@ from typing import Protocol
 import numpy as np
 
 from wamrt.aio import set_fifo
-from wamrt.drivers.puck import frames
-from wamrt.drivers.puck.ids import SAFETY_ID, Group, host_to, host_to_group, reply_id
-from wamrt.drivers.puck.properties import SafetyMode
+from wamrt.drivers.wam import safety as safety_module
 from wamrt.drivers.wam.puckbus import PuckBus
 from wamrt.drivers.wam.startup import ArmInfo
 from wamrt.drivers.wam.timing import PeriodGovernor, Verdict
+from wamrt.puck import frames
+from wamrt.puck.ids import SAFETY_ID, Group, host_to_group, reply_id
+from wamrt.puck.properties import SafetyMode
 from wamrt.smallmat import linear_map
 
 log = logging.getLogger("wamrt.wam")
@@ -210,7 +211,8 @@ class ControlLoop:
         self._ids = {pb.position_id(i) for i in range(1, self._n + 1)}
         self._order = [pb.position_id(i) for i in range(1, self._n + 1)]
         self._p_request = (host_to_group(Group.WAM), frames.encode_get(info.p_id))
-        self._mode_request = (host_to(SAFETY_ID), frames.encode_get(info.safety.pid("MODE")))
+        self._mode_request = safety_module.mode_request(info.safety)
+        self._idle_request = safety_module.idle_request(info.safety)
         self._torque_groups = (Group.LOWER_WAM, Group.UPPER_WAM) if self._n == 7 else (Group.LOWER_WAM,)
         self._sm_reply = reply_id(SAFETY_ID)
         self._sm_mode_pid = info.safety.pid("MODE")
@@ -523,7 +525,7 @@ class ControlLoop:
             return
         self._reidled_at = now
         with contextlib.suppress(Exception):  # the bus itself may be what failed
-            self.pb.send(SAFETY_ID, frames.encode_set(self._sm_mode_pid, int(SafetyMode.IDLE)))
+            self.pb.send(*self._idle_request)
 
     def _safety_changed(self, mode: SafetyMode) -> None:
         if mode == self.safety:

@@ -25,15 +25,15 @@ import numpy as np
 from msgspec import Meta
 
 from wamrt import keys
+from wamrt.arm.kinematics import tool_position
+from wamrt.arm.params import SHOULDER_HEIGHT
 from wamrt.backends.can.transport import open_bus
 from wamrt.bus import Received, Request
 from wamrt.config import CanConfig
-from wamrt.drivers.kinematics import tool_position
 from wamrt.drivers.wam.controller import ArmController
 from wamrt.drivers.wam.loop import ControlLoop
 from wamrt.drivers.wam.puckbus import PuckBus
 from wamrt.drivers.wam.startup import StartupConfig, start_up
-from wamrt.drivers.wam_params import SHOULDER_HEIGHT
 from wamrt.errors import WamrtError
 from wamrt.logs import RateLimitedLog
 from wamrt.messages import ArmCommand, ArmState, DirectionalPoint, SafetyStatus

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import can
 
 from wamrt.backends.can.raw import NOT_DATA, Frame, raw_frames
-from wamrt.drivers.puck import frames
-from wamrt.drivers.puck.ids import Group, host_to, host_to_group, reply_id
-from wamrt.drivers.puck.properties import PropertyTable, PuckType, Stat, puck_type, table
 from wamrt.errors import WamrtError
+from wamrt.puck import frames
+from wamrt.puck.ids import Group, host_to, host_to_group, reply_id
+from wamrt.puck.properties import PropertyTable, PuckType, Stat, puck_type, table
 
 SM_BROADCAST = 0x540
 DEFAULT_TIMEOUT = 0.05

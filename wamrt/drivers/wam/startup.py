@@ -8,23 +8,23 @@ messages (waiting for Shift-idle, ...) so the driver can put them in its log and
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from wamrt.drivers.puck.ids import SAFETY_ID, Group
-from wamrt.drivers.puck.properties import ROLE_ABSOLUTE_ENCODER, ROLE_MASK, PuckType, Role, SafetyMode, Stat
-from wamrt.drivers.puck.units import Model, Transforms, dof, velocity_to_q412
+from wamrt.arm.models import Model, dof
+from wamrt.arm.params import arm_params
+from wamrt.arm.transmission import Transforms
+from wamrt.drivers.wam import safety
 from wamrt.drivers.wam.puckbus import PuckBus, PuckError, RemotePuck
-from wamrt.drivers.wam_params import arm_params
+from wamrt.puck.ids import SAFETY_ID, Group
+from wamrt.puck.properties import ROLE_ABSOLUTE_ENCODER, ROLE_MASK, PuckType, Role, Stat
 
 log = logging.getLogger("wamrt.wam")
 
 Report = Callable[[str], None]
-DEFAULT_IPNM = 2700  # libbarrett's Puck::DEFAULT_IPNM, for the safety module's torque limits (§9.2)
 IFAULT_COUNT = 5  # libbarrett's VELOCITY_FAULT_HISTORY_BUFFER_SIZE (§9.4)
 
 
@@ -119,36 +119,6 @@ def arm_pucks(found: dict[int, RemotePuck]) -> tuple[dict[int, RemotePuck], Remo
     return {i: found[i] for i in range(1, n + 1)}, found[SAFETY_ID]
 
 
-def restore_safety_limits(pb: PuckBus, sm: RemotePuck) -> None:
-    """§10 step 3: for VL1, VL2, TL1, TL2: SET DEF = prop, blocking SET LOAD = prop."""
-    for name in ("VL1", "VL2", "TL1", "TL2"):
-        pid = sm.pid(name)
-        pb.set(sm, "DEF", pid)
-        pb.set_blocking(sm, "LOAD", pid)
-
-
-def safety_mode(pb: PuckBus, sm: RemotePuck) -> SafetyMode:
-    value = pb.get(sm, "MODE")
-    try:
-        return SafetyMode(value)
-    except ValueError:
-        raise StartupError(f"safety module MODE {value}: expected 0 (E-stop), 1 (idle) or 2 (active)") from None
-
-
-def wait_for_idle(pb: PuckBus, sm: RemotePuck, cfg: StartupConfig, report: Report) -> None:
-    """§10 step 4: poll the safety module every 0.25 s until the operator has Shift-idled it."""
-    deadline = time.monotonic() + cfg.idle_timeout_s
-    told = False
-    while (mode := safety_mode(pb, sm)) != SafetyMode.IDLE:
-        if not told:
-            what = "release the E-stop, then " if mode == SafetyMode.ESTOP else ""
-            report(f"waiting for the operator: {what}press Shift+Idle on the pendant (safety module {mode.name})")
-            told = True
-        if time.monotonic() > deadline:
-            raise StartupError(f"no Shift-idle within {cfg.idle_timeout_s:.0f} s (safety module {mode.name})")
-        time.sleep(cfg.idle_poll_s)
-
-
 def wake(pb: PuckBus, pucks: dict[int, RemotePuck], cfg: StartupConfig) -> None:
     """§10 step 5: SET STAT=2 to the pucks in STAT 0, 10 ms apart, settle, verify STAT 2, re-read VERS."""
     asleep = [p for p in pucks.values() if p.stat == Stat.RESET]
@@ -222,16 +192,6 @@ def zero(pb: PuckBus, info: ArmInfo, cfg: StartupConfig) -> bool:
     return True
 
 
-def set_limits(pb: PuckBus, sm: RemotePuck, cfg: StartupConfig) -> None:
-    """Velocity and torque limits from the config (libbarrett's setVelocityLimit / setTorqueLimit)."""
-    if cfg.velocity_fault_mps is not None:
-        pb.set(sm, "VL2", velocity_to_q412(cfg.velocity_fault_mps))
-        pb.set_blocking(sm, "VL1", velocity_to_q412(0.9 * cfg.velocity_fault_mps))
-    if cfg.torque_fault_nm is not None:
-        pb.set(sm, "TL2", math.floor(cfg.torque_fault_nm * DEFAULT_IPNM))
-        pb.set_blocking(sm, "TL1", math.floor(0.9 * cfg.torque_fault_nm * DEFAULT_IPNM))
-
-
 def find_arm(pb: PuckBus, window: float, say: Report, tries: int = 3) -> tuple[dict[int, RemotePuck], RemotePuck]:
     """Enumerate and check the arm; an incomplete answer (a reply later than the window on a busy host) is
     enumerated again with twice the window, up to *tries* passes; the last pass's error is raised."""
@@ -257,8 +217,8 @@ def start_up(pb: PuckBus, cfg: StartupConfig | None = None, report: Report | Non
     if sm.table.kind is not PuckType.SAFETY:
         raise StartupError(f"safety module STAT {sm.stat}: expected 2 (ready)")
     say(f"found {len(pucks)} arm pucks (VERS {sorted({p.vers for p in pucks.values()})}) and the safety module")
-    restore_safety_limits(pb, sm)
-    wait_for_idle(pb, sm, cfg, say)
+    safety.restore_limits(pb, sm)
+    safety.wait_for_idle(pb, sm, cfg.idle_timeout_s, cfg.idle_poll_s, say)
     wake(pb, pucks, cfg)
     model = detect_model(pb, pucks)
     cts, ipnm, p_id, t_id = read_units(pb, pucks)
@@ -266,7 +226,7 @@ def start_up(pb: PuckBus, cfg: StartupConfig | None = None, report: Report | Non
     home = np.asarray(cfg.home if cfg.home is not None else arm_params(model).home, dtype=float)[: dof(model)]
     info = ArmInfo(model, pucks, sm, cts, ipnm, Transforms.for_arm(model, cts, ipnm), p_id, t_id, home)
     info.zeroed_now = zero(pb, info, cfg)
-    set_limits(pb, sm, cfg)
+    safety.set_limits(pb, sm, cfg.velocity_fault_mps, cfg.torque_fault_nm)
     tl1 = pb.get(sm, "TL1")
     if tl1 > 0:  # commands above TL2 would idle the arm: stay below the warning level
         info.torque_clamp = min(8191, tl1 - 1)

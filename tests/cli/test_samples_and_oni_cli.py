@@ -1,0 +1,58 @@
+"""``wamrt samples`` and ``wamrt oni info`` from the command line, on real files."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wamrt.bench.oni import samples_dir
+from wamrt.cli import main
+from wamrt.learning.sample import Sample
+from wamrt.task import SINGLE
+from wamrt.trajectories.store import TrajectoryStore, record_from_sample
+
+ONI = samples_dir() / "kinect_3dj_test.oni"
+
+
+def stored(tmp_path: Path) -> str:
+    line = np.column_stack([SINGLE.arm("arm1").line(), np.full(100, 0.15)])
+    s = Sample.from_correction(line, 30, line[30] + np.linspace([0, 0, 0], [0.1, -0.2, 0], 10), 40)
+    rec = record_from_sample(s, source="synthetic", task="single", arm_names=["arm1"], knocked=[], reward=-0.11)
+    TrajectoryStore(tmp_path).save(rec)
+    return rec.id
+
+
+def test_samples_list_show_export(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rid = stored(tmp_path)
+    assert main(["samples", "list", "--store", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert rid in out and "-0.110" in out and "1 trajectories" in out
+    assert main(["samples", "show", rid, "--store", str(tmp_path)]) == 0
+    assert "I_cut 30, I_con 40" in capsys.readouterr().out
+    csv_path = tmp_path / "out.csv"
+    assert main(["samples", "export", "--store", str(tmp_path), "--out", str(csv_path)]) == 0
+    rows = list(csv.DictReader(csv_path.open()))
+    assert len(rows) == 30 + 10 + 60 and {r["segment"] for r in rows} == {"original", "guided", "rest"}
+    json_path = tmp_path / "out.json"
+    assert main(["samples", "export", rid, "--format", "json", "--store", str(tmp_path), "--out", str(json_path)]) == 0
+    assert json.loads(json_path.read_text())[0]["arms"]["arm1"]["cut"] == 30
+
+
+def test_samples_show_of_an_unknown_id_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["samples", "show", "sample-nope", "--store", str(tmp_path)]) == 2
+    assert "no trajectory 'sample-nope'" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not ONI.exists(), reason=f"{ONI} not present")
+def test_oni_info(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    assert main(["oni", "info", str(ONI)]) == 0
+    out = capsys.readouterr().out
+    assert "16zT" in out and "640x480" in out and "12 frames" in out
+    bad = tmp_path / "bad.oni"
+    bad.write_bytes(ONI.read_bytes()[:5000])
+    assert main(["oni", "info", str(bad)]) == 2
+    assert "bad.oni" in capsys.readouterr().err

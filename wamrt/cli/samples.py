@@ -1,0 +1,101 @@
+"""``wamrt samples list|show|export``: the trajectory store, read from disk (no daemon needed)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import time
+
+import msgspec
+
+from wamrt.errors import WamrtError
+from wamrt.files import atomic_write_bytes
+from wamrt.trajectories.store import TrajectoryStore
+
+
+def _store(args: argparse.Namespace) -> TrajectoryStore:
+    from wamrt.cli import _config
+
+    return TrajectoryStore(args.store) if args.store else TrajectoryStore.for_config(_config(args.config))
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    store = _store(args)
+    rows = store.summaries(args.kind)
+    if args.json:
+        print(msgspec.json.encode(rows).decode())
+        return 0
+    print(f"{'id':<36} {'kind':<8} {'source':<10} {'task':<6} {'created (UTC)':<20} {'reward':>8} {'B':>3}")
+    for r in rows:
+        created = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(r.created))
+        reward = "" if r.reward is None else f"{r.reward:.3f}"
+        knocked = "" if r.knocked is None else str(r.knocked)
+        print(f"{r.id:<36} {r.kind:<8} {r.source:<10} {r.task:<6} {created:<20} {reward:>8} {knocked:>3}")
+    for name in store.skipped:
+        print(f"(skipped {name}: not a trajectory record)")
+    print(f"{len(rows)} trajectories in {store.dir}")
+    return 0
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    rec = _store(args).load(args.id)
+    if args.json:
+        print(msgspec.json.format(msgspec.json.encode(rec), indent=2).decode())
+        return 0
+    print(f"{rec.id}: {rec.kind} from {rec.source}, task {rec.task}, method {rec.method or '-'}")
+    print(f"  reward {rec.reward}, path length {rec.path_length}, knocked {rec.knocked}, parents {rec.parents}")
+    for name, a in rec.arms.items():
+        print(f"  {name}: {len(a.points)} points, original {len(a.original)}, I_cut {a.cut}, I_con {a.connect}")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    store = _store(args)
+    records = [store.load(i) for i in args.ids] if args.ids else list(store.records(args.kind))
+    if not records:
+        raise WamrtError(f"nothing to export from {store.dir}")
+    if args.format == "json":
+        data = json.dumps([msgspec.to_builtins(r) for r in records], indent=1).encode()
+    else:
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow(["id", "arm", "index", "x", "y", "z", "segment"])
+        for r in records:
+            for name, a in r.arms.items():
+                guided_end = None if a.connect is None else len(a.points) - (len(a.original) - a.connect)
+                for i, p in enumerate(a.points):
+                    seg = "original" if a.cut is None or i < a.cut else ("guided" if i < (guided_end or 0) else "rest")
+                    w.writerow([r.id, name, i, *(f"{v:.6f}" for v in p), seg])
+        data = buf.getvalue().encode()
+    path = atomic_write_bytes(args.out, data)
+    print(f"exported {len(records)} trajectories to {path}")
+    return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    samples = sub.add_parser("samples", help="list, show and export stored trajectories")
+    ssub = samples.add_subparsers(dest="samples_command", required=True, metavar="ACTION")
+
+    def common(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--config", metavar="FILE", help="config file (its runtime.state_dir holds the store)")
+        sp.add_argument("--store", metavar="DIR", help="state directory of the store (overrides the config)")
+
+    ls = ssub.add_parser("list", help="one line per stored trajectory")
+    common(ls)
+    ls.add_argument("--kind", choices=["sample", "run", "learned"])
+    ls.add_argument("--json", action="store_true")
+    ls.set_defaults(func=cmd_list)
+    show = ssub.add_parser("show", help="one trajectory in detail")
+    common(show)
+    show.add_argument("id")
+    show.add_argument("--json", action="store_true", help="the whole record")
+    show.set_defaults(func=cmd_show)
+    ex = ssub.add_parser("export", help="write trajectories to a JSON or CSV file")
+    common(ex)
+    ex.add_argument("ids", nargs="*", help="ids (default: all, or all of --kind)")
+    ex.add_argument("--kind", choices=["sample", "run", "learned"])
+    ex.add_argument("--format", choices=["json", "csv"], default="csv")
+    ex.add_argument("--out", required=True, metavar="FILE")
+    ex.set_defaults(func=cmd_export)

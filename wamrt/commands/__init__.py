@@ -1,1 +1,0 @@
-"""Subcommands of the ``wamrt`` command line that live outside :mod:`wamrt.cli` (one module per group)."""

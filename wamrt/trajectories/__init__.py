@@ -1,0 +1,1 @@
+"""The durable store of sample and learned trajectories, and its node."""
