@@ -338,6 +338,23 @@ class TrajectoryArm(msgspec.Struct, kw_only=True):
     connect: int | None = None
 
 
+RewardSource = Literal["measured", "geometric"]
+
+
+class SampleWeight(msgspec.Struct, kw_only=True):
+    """One sample's part in a learned trajectory (HGL, and HGAL's start): the eq. 5 reward its REPS weight came
+    from, where that reward came from, and the weight.
+
+    ``measured``: the reward the intervention node stored (the tool path the arm took, the bottles the scene
+    saw knocked over); ``geometric``: eq. 5 of the sample's commanded points (no emulator measured the run)."""
+
+    id: str
+    reward: float  # the reward HGL weighted the sample by
+    reward_source: RewardSource
+    weight: float  # the sample's REPS weight p_k (eq. 3)
+    geometric_reward: float | None = None  # eq. 5 of its points, for comparison
+
+
 class TrajectoryRecord(Message):
     """A stored trajectory: a user's corrected sample, or a learned result (``wamrt/{rig}/trajectories/**``).
 
@@ -355,6 +372,7 @@ class TrajectoryRecord(Message):
     method: str | None = None  # for learned trajectories: HGL, AL, HGAL
     parents: list[str] = []  # the samples a learned trajectory came from
     note: str = ""
+    sample_weights: list[SampleWeight] = []  # learned by HGL or HGAL: how each parent was weighted
 
 
 class TrajectorySummary(msgspec.Struct, kw_only=True):
@@ -407,3 +425,4 @@ class LearnProgress(Message):
     elapsed_s: float = 0.0
     result: str | None = None  # the learned trajectory's id
     stamp: float = 0.0
+    sample_weights: list[SampleWeight] = []  # done (HGL, HGAL): how each sample was weighted, as in the result

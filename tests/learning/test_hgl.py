@@ -7,7 +7,7 @@ import pytest
 from scipy.ndimage import gaussian_filter1d
 
 from wamrt.learning.experiments import synthetic_samples
-from wamrt.learning.hgl import common_indices, hgl, merge
+from wamrt.learning.hgl import common_indices, geometric_rewards, hgl, merge
 from wamrt.learning.reward import evaluate
 from wamrt.sample import Sample
 from wamrt.task import DUAL, SINGLE
@@ -76,3 +76,32 @@ def test_one_sample_is_returned_as_it_is(samples):
     seg = samples[1].segment(res.cut_min["arm1"], res.con_max["arm1"])
     assert len(res.trajectory) == len(samples[1].points)
     np.testing.assert_allclose(res.trajectory[res.cut_min["arm1"] : res.cut_min["arm1"] + len(seg)], seg, atol=1e-12)
+
+
+def test_given_rewards_replace_the_geometric_ones_and_the_default_is_unchanged(samples):
+    geometric = geometric_rewards(samples, SINGLE)
+    default = hgl(samples, SINGLE)
+    np.testing.assert_array_equal(default.sample_rewards, geometric)
+    same = hgl(samples, SINGLE, rewards=geometric)
+    np.testing.assert_array_equal(same.weights, default.weights)
+    np.testing.assert_array_equal(same.trajectory, default.trajectory)
+    best = int(np.argmax(geometric))
+    given = geometric.copy()
+    given[best] -= 1.0  # the best sample knocked a bottle after all
+    res = hgl(samples, SINGLE, rewards=given.tolist())
+    np.testing.assert_array_equal(res.sample_rewards, given)
+    assert res.weights[best] < default.weights[best] and res.reference == int(np.argmax(given)) != best
+
+
+@pytest.mark.parametrize(
+    ("rewards", "match"),
+    [
+        ([-0.1] * 5, r"one reward per sample: 6 samples, rewards of shape \(5,\)"),
+        ([[-0.1] * 6], r"one reward per sample: 6 samples, rewards of shape \(1, 6\)"),
+        ([-0.1, np.nan, -0.1, -0.1, np.inf, -0.1], r"must be finite \(sample 1: nan, sample 4: inf\)"),
+        (["a"] * 6, "not numbers"),
+    ],
+)
+def test_given_rewards_of_the_wrong_length_or_not_finite_are_refused(samples, rewards, match):
+    with pytest.raises(ValueError, match=match):
+        hgl(samples, SINGLE, rewards=rewards)

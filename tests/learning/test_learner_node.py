@@ -8,6 +8,7 @@ import signal
 from pathlib import Path
 
 import numpy as np
+import pytest
 from helpers.samples import store_samples
 
 from wamrt.bus import Bus
@@ -48,6 +49,10 @@ async def test_hgl_request_from_another_process(start_daemon, tmp_path: Path) ->
         terms = evaluate(SINGLE, {"arm1": learned[:, :2]})
         assert bool(terms.success) and abs(float(terms.reward) - rec.reward) < 1e-6  # B = 0 (points stored to 1 µm)
         assert TrajectoryStore(tmp_path).load(rec.id) == rec  # stored
+        # these samples were never run on an emulator: each weighted by its geometric reward, and said so
+        assert [w.id for w in rec.sample_weights] == rec.parents
+        assert {w.reward_source for w in rec.sample_weights} == {"geometric"}
+        assert sum(w.weight for w in rec.sample_weights) == pytest.approx(1.0)
         states = []
         async with asyncio.timeout(5):
             while "done" not in states:

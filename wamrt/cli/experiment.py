@@ -23,17 +23,15 @@ from wamrt.errors import WamrtError
 from wamrt.files import atomic_write_bytes, atomic_write_json
 from wamrt.task import task as task_by_name
 
+from . import experiment_plots as plots
 from .common import int_list, non_negative_int, positive_int
 
 if TYPE_CHECKING:
-    from matplotlib.figure import Figure
-
     from wamrt.learning.variants import Variant
     from wamrt.sample import Sample
     from wamrt.task import Task
 
 TABLE1_TRIALS = (5, 10, 15, 20)
-GOOD_PATH_REWARD = -0.099  # the paper's Table 1 reward of a good single-arm path (docs/design.md §4)
 
 
 class Progress:
@@ -79,53 +77,39 @@ def _write(out: Path, name: str, doc: dict[str, Any], rows: list[dict[str, Any]]
 
 
 def table1(args: argparse.Namespace) -> dict[str, Any]:
-    """HGL after 5/10/15/20 trials of synthetic users who grow familiar with the task."""
-    from wamrt.learning.experiments import familiarity_curve, user_samples
+    """HGL after 5/10/15/20 trials of novice synthetic users who grow familiar with the task (the paper's Table 1:
+    its one user's HGL trajectory after 5 trials knocked a bottle, −1.127; a good path scores about −0.099)."""
+    from wamrt.learning.experiments import PAPER_GOOD_PATH, PAPER_TABLE1_NOVICE, hgl_reward_table, worker_pool
 
-    rows = []
     tasks, chosen = _tasks(args.task), _variants(args)
-    bar = Progress(len(chosen) * len(tasks) * len(TABLE1_TRIALS) * args.sims, "table 1")
-    for v, name, n in ((v, name, n) for v in chosen for name in tasks for n in TABLE1_TRIALS):
-        task = task_by_name(name)
-        rewards, success, sample_rewards = [], [], []
-        for s in range(args.sims):  # the same users (seeds) in every variant
-            samples = user_samples(task, n, np.random.default_rng([args.seed, 1, s]), familiarity_curve(n))
-            r = v.hgl(samples, task)
-            rewards.append(r.reward)
-            success.append(r.success)
-            sample_rewards.append(float(np.mean(r.sample_rewards)))
-            bar.step(f"{v.name} {name} {n} trials")
-        rows.append(
-            {
-                "variant": v.name,
-                "task": name,
-                "trials": n,
-                "hgl_reward": float(np.mean(rewards)),
-                "hgl_reward_sd": float(np.std(rewards)),
-                "success_pct": 100.0 * float(np.mean(success)),
-                "mean_sample_reward": float(np.mean(sample_rewards)),
-            }
-        )
+    bar = Progress(len(chosen) * len(tasks), "table 1")
+    tables = []
+    with worker_pool(args.workers) as pool:
+        for v in chosen:
+            for name in tasks:
+                tables.append(hgl_reward_table(name, TABLE1_TRIALS, args.sims, args.seed, v, pool or 1))
+                bar.step(f"{v.name} {name}")
+    rows = [{"variant": t["variant"], "task": t["task"], **r} for t in tables for r in t["rows"]]
     print(
-        f"\nTable 1 (HGL reward after N trials, {args.sims} synthetic users each; paper: about "
-        f"{GOOD_PATH_REWARD} for a good single-arm path)"
+        f"\nTable 1 (HGL reward after N trials of a novice synthetic user, {args.sims} users; the paper's one user: "
+        f"{PAPER_TABLE1_NOVICE} after 5 trials, about {PAPER_GOOD_PATH} for a good single-arm path)"
     )
-    print(
-        f"{'variant':<8} {'task':<7} {'trials':>6} {'HGL reward':>12} {'sd':>7} {'success':>8} "
-        f"{'mean sample reward':>19}"
-    )
+    print(f"{'variant':<8} {'task':<7} {'trials':>6} {'HGL reward':>11} {'median':>8} {'success':>8} {'paper':>8}")
     for row in rows:
+        paper = "-" if row["paper"] is None else f"{row['paper']:.3f}"
         print(
-            f"{row['variant']:<8} {row['task']:<7} {row['trials']:>6} {row['hgl_reward']:>12.4f} "
-            f"{row['hgl_reward_sd']:>7.4f} {row['success_pct']:>7.0f}% {row['mean_sample_reward']:>19.4f}"
+            f"{row['variant']:<8} {row['task']:<7} {row['trials']:>6} {row['hgl_reward']:>11.4f} "
+            f"{row['hgl_reward_median']:>8.4f} {row['success_pct']:>7.0f}% {paper:>8}"
         )
-    paper = {"good_single_arm_path_reward": GOOD_PATH_REWARD}
+    _print_variant_times(tables)
+    plots.table1(tables, args.out / "table1.png")
     return {
         "table": 1,
         "sims": args.sims,
         "seed": args.seed,
         "variants": _variants_doc(chosen),
-        "paper": paper,
+        "paper": {"novice_after_5": PAPER_TABLE1_NOVICE, "good_path": PAPER_GOOD_PATH},
+        "tables": tables,
         "rows": rows,
     }
 
@@ -173,6 +157,7 @@ def _success_table(args: argparse.Namespace, which: int) -> dict[str, Any]:
                     }
                 )
     _print_variant_times(tables)
+    plots.table2(tables, args.out / "table2.png")
     return {"table": 2, "variants": _variants_doc(chosen), "tables": tables, "rows": rows}
 
 
@@ -229,6 +214,7 @@ def _table3(args: argparse.Namespace) -> dict[str, Any]:
                         }
                     )
     _print_variant_times(tables)
+    plots.table3(tables, args.out / "table3.png")
     return {"table": 3, "variants": _variants_doc(chosen), "tables": tables, "rows": rows}
 
 
@@ -239,64 +225,124 @@ def _print_variant_times(tables: list[dict[str, Any]]) -> None:
     print("  wall time per variant: " + ", ".join(f"{v} {sec:.1f} s" for v, sec in spent.items()))
 
 
-def fig10(args: argparse.Namespace) -> dict[str, Any]:
-    """Learning curves: mean reward of the mean's rollout per update, AL and HGAL, for a few N, per variant."""
-    from wamrt.learning.al import al, hgal_init
-    from wamrt.learning.experiments import user_samples
+def _novice_users(task: Task, sims: int, seed: int, trials: int, tag: int) -> list[list[Sample]]:
+    """*sims* novice synthetic users' first *trials* corrections (Table 1's familiarity curve), seeded."""
+    from wamrt.learning.experiments import familiarity_curve, user_samples
 
-    curves: dict[str, Any] = {}
+    seeds = np.random.SeedSequence([seed, tag, len(task.arms)]).spawn(sims)
+    return [user_samples(task, trials, np.random.default_rng(s), familiarity_curve(trials)) for s in seeds]
+
+
+FIG10_AL_ROLLOUTS = (20, 100, 1000)
+FIG10_HGAL_TRIALS = (1, 5)
+FIG10_USERS = 20
+
+
+def fig10(args: argparse.Namespace) -> dict[str, Any]:
+    """Fig. 10, learning curves (the mean over simulations of the reward of the mean trajectory per update): AL
+    per rollouts per update, HGAL (AL 20 rollouts per update) from N HGL rollouts of a novice user, the one-rollout
+    curve in black, and HGL after 5/10/15/20 trials as dashed levels; per variant and task."""
+    from wamrt.learning.al import al, hgal_init
+
     chosen = _variants(args)
-    ns = list(args.rollouts or (10, 20, 100))
-    bar = Progress(len(chosen) * len(_tasks(args.task)) * len(ns) * 2, "fig. 10")
+    ks = list(args.rollouts or FIG10_AL_ROLLOUTS)
+    users = min(args.sims, FIG10_USERS)
+    curves: dict[str, Any] = {}
+    bar = Progress(len(chosen) * len(_tasks(args.task)), "fig. 10")
     for v in chosen:
-        mine: dict[str, Any] = {}
+        panels: dict[str, dict[str, Any]] = {}
         for name in _tasks(args.task):
             task = task_by_name(name)
-            samples = user_samples(task, 5, np.random.default_rng([args.seed, 10]))
-            first = v.hgl(samples, task)
-            for n in ns:
-                cfg = v.al_config(n, args.updates)
-                res = al(task, cfg, np.random.default_rng([args.seed, 11, n]), args.sims)
-                mine[f"{v.name}: {name} AL N={n}"] = res.curve.mean(axis=0).tolist()
-                bar.step()
-                mean, cov = hgal_init(task, samples, first, cfg)
-                res = al(task, cfg, np.random.default_rng([args.seed, 12, n]), args.sims, mean, cov)
-                mine[f"{v.name}: {name} HGAL N={n}"] = res.curve.mean(axis=0).tolist()
-                bar.step()
-        _plot_curves(mine, args.out / f"fig10_{v.name}.png")
-        curves.update(mine)
+            people = _novice_users(task, users, args.seed, max(TABLE1_TRIALS), 10)
+            al_curves = {
+                k: al(task, v.al_config(k, args.updates), np.random.default_rng([args.seed, 11, k]), args.sims)
+                .curve.mean(axis=0)
+                .tolist()
+                for k in ks
+            }
+            hgl_levels, hgal_curves = {}, {}
+            for n in sorted({*TABLE1_TRIALS, *FIG10_HGAL_TRIALS}):
+                firsts = [v.hgl(p[:n], task) for p in people]
+                if n in TABLE1_TRIALS:
+                    hgl_levels[n] = float(np.mean([f.reward for f in firsts]))
+                if n in FIG10_HGAL_TRIALS:
+                    cfg = v.al_config(20, args.updates)
+                    starts = [hgal_init(task, p[:n], f, cfg) for p, f in zip(people, firsts, strict=True)]
+                    mean, cov = np.stack([m for m, _ in starts]), np.stack([c for _, c in starts])
+                    res = al(task, cfg, np.random.default_rng([args.seed, 12, n]), users, mean, cov)
+                    hgal_curves[n] = res.curve.mean(axis=0).tolist()
+            panels[name] = {"al": al_curves, "hgal": hgal_curves, "hgl": hgl_levels}
+            bar.step(f"{v.name} {name}")
+        plots.fig10(panels, args.out / f"fig10_{v.name}.png", f"Fig. 10 ({v.name} variant): learning curves")
+        curves[v.name] = panels
     rows = [
-        {"variant": k.split(":")[0], "curve": k, "update": i, "reward": val}
-        for k, c in curves.items()
+        {"variant": vn, "task": task, "curve": f"{kind} {key}", "update": i, "reward": val}
+        for vn, panels in curves.items()
+        for task, p in panels.items()
+        for kind in ("al", "hgal")
+        for key, c in p[kind].items()
         for i, val in enumerate(c)
+    ] + [
+        {"variant": vn, "task": task, "curve": f"hgl {n}", "update": None, "reward": level}
+        for vn, panels in curves.items()
+        for task, p in panels.items()
+        for n, level in p["hgl"].items()
     ]
-    return {"figure": 10, "variants": _variants_doc(chosen), "curves": curves, "rows": rows}
+    return {
+        "figure": 10,
+        "variants": _variants_doc(chosen),
+        "users": users,
+        "sims": args.sims,
+        "al_rollouts": ks,
+        "hgal": {"trials": list(FIG10_HGAL_TRIALS), "rollouts": 20, "updates": args.updates},
+        "curves": curves,
+        "rows": rows,
+    }
+
+
+FIG11_HGL_SAMPLES, FIG11_AL_ROLLOUTS, FIG11_SIMS = 20, 1000, 10
 
 
 def fig11(args: argparse.Namespace) -> dict[str, Any]:
-    """Best trajectories over the scene: the user's samples, HGL, AL and HGAL, per variant."""
+    """Fig. 11 with the paper's settings: the best trajectories of HGL from 20 user samples, AL with 1000 rollouts
+    per update and HGAL (from the same 20 samples, AL 20 rollouts per update), over the scene; per variant."""
     from wamrt.learning.al import al
-    from wamrt.learning.experiments import user_samples
 
     chosen = _variants(args)
-    doc: dict[str, Any] = {"figure": 11, "variants": _variants_doc(chosen), "tasks": {}}
+    sims = min(args.sims, FIG11_SIMS)
+    doc: dict[str, Any] = {
+        "figure": 11,
+        "variants": _variants_doc(chosen),
+        "settings": {
+            "hgl_samples": FIG11_HGL_SAMPLES,
+            "al_rollouts": FIG11_AL_ROLLOUTS,
+            "hgal_rollouts": 20,
+            "updates": args.updates,
+            "sims": sims,
+        },
+        "tasks": {},
+    }
     rows = []
     for v in chosen:
         for name in _tasks(args.task):
             task = task_by_name(name)
-            samples = user_samples(task, 5, np.random.default_rng([args.seed, 20]))
-            cfg = v.al_config(20, args.updates)
+            samples = _novice_users(task, 1, args.seed, FIG11_HGL_SAMPLES, 20)[0]
             first = v.hgl(samples, task)
             learned = {"HGL": first.trajectories}
-            res = al(task, cfg, np.random.default_rng([args.seed, 21]), args.sims)
+            rewards = {"HGL": first.reward}
+            res = al(task, v.al_config(FIG11_AL_ROLLOUTS, args.updates), np.random.default_rng([args.seed, 21]), sims)
             best = int(np.argmax(res.reward))
             learned["AL"] = {k: p[best] for k, p in res.trajectories(task).items()}
-            _, res = v.hgal(task, samples, 20, args.updates, np.random.default_rng([args.seed, 22]), args.sims, first)
+            rewards["AL"] = float(res.reward[best])
+            _, res = v.hgal(task, samples, 20, args.updates, np.random.default_rng([args.seed, 22]), sims, first)
             best = int(np.argmax(res.reward))
             learned["HGAL"] = {k: p[best] for k, p in res.trajectories(task).items()}
-            _plot_scene(task, samples, learned, args.out / f"fig11_{v.name}_{name}.png")
+            rewards["HGAL"] = float(res.reward[best])
+            title = f"Fig. 11 ({v.name} variant, {name} arm): " + ", ".join(f"{m} {r:.3f}" for m, r in rewards.items())
+            plots.scene(task, samples, learned, args.out / f"fig11_{v.name}_{name}.png", title)
             doc["tasks"].setdefault(name, {})[v.name] = {
-                m: {a: np.asarray(p).tolist() for a, p in t.items()} for m, t in learned.items()
+                "rewards": rewards,
+                "trajectories": {m: {a: np.asarray(p).tolist() for a, p in t.items()} for m, t in learned.items()},
             }
             for m, t in learned.items():
                 for a, p in t.items():
@@ -315,59 +361,53 @@ def fig11(args: argparse.Namespace) -> dict[str, Any]:
     return {**doc, "rows": rows}
 
 
-def _plot_curves(curves: dict[str, list[float]], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for label, c in curves.items():
-        ax.plot(c, label=label, ls="-" if "HGAL" in label else "--")
-    ax.set_xlabel("REPS update")
-    ax.set_ylabel("reward of the mean (eq. 5)")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    _save(fig, path)
+RUNNERS = {
+    "table1": table1,
+    "table2": lambda a: _success_table(a, 2),
+    "table3": lambda a: _success_table(a, 3),
+    "fig10": fig10,
+    "fig11": fig11,
+}
 
 
-def _plot_scene(task: Task, samples: list[Sample], learned: dict[str, dict[str, np.ndarray]], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(task.arms), figsize=(5 * len(task.arms), 5), squeeze=False)
-    for ax, a in zip(axes[0], task.arms, strict=True):
-        for s in samples:
-            p = s.arm(a.arm).points
-            ax.plot(p[:, 1], p[:, 0], color="0.7", lw=0.8)
-        line = a.line()
-        ax.plot(line[:, 1], line[:, 0], "k:", label="nominal")
-        for method, t in learned.items():
-            p = np.asarray(t[a.arm])
-            ax.plot(p[:, 1], p[:, 0], lw=2, label=method)
-        for name, (bx, by) in a.bottles.items():
-            ax.add_patch(plt.Circle((by, bx), task.bottle_radius, color="tab:green", alpha=0.6))
-            ax.add_patch(plt.Circle((by, bx), task.clearance, fill=False, ls="--", color="tab:green"))
-            ax.annotate(name, (by, bx), ha="center", va="center", fontsize=7)
-        ax.set_xlabel("y [m] (robot frame)")
-        ax.set_ylabel("x [m]")
-        ax.set_aspect("equal")
-        ax.set_title(a.arm)
-        ax.invert_xaxis()
-        ax.legend(fontsize=7)
-    _save(fig, path)
+def _run_one(args: argparse.Namespace, name: str) -> dict[str, Any]:
+    """Run experiment *name*, write its JSON and CSV; the document (rows included)."""
+    t0 = time.perf_counter()
+    doc = RUNNERS[name](args)
+    doc["seconds"] = time.perf_counter() - t0
+    rows = doc.pop("rows")
+    _write(args.out, name, {**doc, "rows": rows}, rows)
+    print(f"{name} took {doc['seconds']:.1f} s")
+    return {**doc, "rows": rows}
 
 
-def _save(fig: Figure, path: Path) -> None:
-    import matplotlib.pyplot as plt
+def run_all(args: argparse.Namespace) -> int:
+    """Every table and figure, then the paper's conclusions tested and ``results.md`` (``--report``)."""
+    from wamrt.bench.common import host_line, host_record
 
-    buf = io.BytesIO()
-    fig.savefig(buf, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
-    print(f"wrote {path}")
+    from . import experiment_report as report
+
+    host = host_record()
+    print(host_line(host))
+    if args.rollouts or args.trials:
+        raise WamrtError("experiment all runs the paper's settings: --rollouts and --trials are for one experiment")
+    docs = {name: _run_one(args, name) for name in RUNNERS}
+    verdicts = report.conclusions(docs)
+    print("\nThe paper's conclusions on our numbers:")
+    for v in verdicts:
+        print(f"  [{'holds' if v.holds else 'DOES NOT HOLD'}] {v.variant} {v.task}: {v.conclusion}: {v.figures}")
+        if v.reason:
+            print(f"      why not: {v.reason}")
+    command = "wamrt experiment all " + " ".join(
+        f"--{k} {getattr(args, k)}" for k in ("sims", "seed", "updates", "workers") if getattr(args, k) is not None
+    )
+    path = Path(args.report) if args.report else args.out / "results.md"
+    seconds = {k: float(d["seconds"]) for k, d in docs.items()}
+    summary = {"host": host, "command": command, "conclusions": report.verdict_docs(verdicts), "seconds": seconds}
+    atomic_write_json(args.out / "conclusions.json", summary)
+    atomic_write_bytes(path, report.markdown(docs, verdicts, host, command, path, args.out).encode())
+    print(f"wrote {path}; experiment all took {sum(seconds.values()):.1f} s")
+    return 0
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
@@ -378,25 +418,17 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             raise WamrtError(f"--paper-like is --variant paper; it contradicts --variant {args.variant}")
         args.variant = "paper"
     args.variant = args.variant or "both"
-    run = {
-        "table1": table1,
-        "table2": lambda a: _success_table(a, 2),
-        "table3": lambda a: _success_table(a, 3),
-        "fig10": fig10,
-        "fig11": fig11,
-    }[args.name]
-    t0 = time.perf_counter()
-    doc = run(args)
-    doc["seconds"] = time.perf_counter() - t0
-    rows = doc.pop("rows")
-    _write(args.out, args.name, {**doc, "rows": rows}, rows)
-    print(f"{args.name} took {doc['seconds']:.1f} s")
+    if args.name == "all":
+        return run_all(args)
+    if args.report:
+        raise WamrtError("--report is for experiment all")
+    _run_one(args, args.name)
     return 0
 
 
 def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     ex = sub.add_parser("experiment", help="reproduce the paper's tables and figures")
-    ex.add_argument("name", choices=["table1", "table2", "table3", "fig10", "fig11"])
+    ex.add_argument("name", choices=[*RUNNERS, "all"], help="one table or figure, or all of them and results.md")
     ex.add_argument("--sims", type=positive_int, default=100, help="simulations (users for table1) per row")
     ex.add_argument("--seed", type=non_negative_int, default=0)
     ex.add_argument("--task", choices=["single", "dual", "both"], default="both")
@@ -420,4 +452,5 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     ex.add_argument("--paper-like", action="store_true", help="deprecated alias of --variant paper")
     ex.add_argument("--workers", type=positive_int, default=2, help="worker processes")
     ex.add_argument("--out", default="wamrt-experiments", help="directory for JSON, CSV and figures")
+    ex.add_argument("--report", help="all: where to write the Markdown report (default: results.md in --out)")
     ex.set_defaults(func=cmd_experiment)

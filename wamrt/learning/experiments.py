@@ -120,20 +120,29 @@ _TABLE_IDS = {"al": 2, "hgal": 3, "hgal_trials": 4}
 
 
 def user_samples(
-    task: Task, n: int, rng: np.random.Generator, familiarity: float | Sequence[float] = 1.0
+    task: Task,
+    n: int,
+    rng: np.random.Generator,
+    familiarity: float | Sequence[float] = 1.0,
+    habit: int | None = None,
 ) -> list[Sample]:
-    """*n* corrections by the synthetic user of :mod:`wamrt.backends.user.model` (the same person the
-    skeleton source renders), trial k at ``familiarity[k]`` (0: first time, 1: practised), per arm."""
+    """*n* corrections by one synthetic user of :mod:`wamrt.backends.user.model` (the same person the skeleton
+    source renders), trial k at ``familiarity[k]`` (0: first time, 1: practised).
+
+    The user's *habit* is the side (±1) they pass the first bottle on (S-shaped corrections: the last bottle on
+    the other side; both arms alike in their own frames); by default it is drawn first from *rng*, ±1 alike. A
+    novice mirrors it in some trials (``Skill.switch_p``). Every arm reconnects at the FSM's one I_con."""
     from wamrt.backends.user.model import corrected_sample, skill_at
 
     if isinstance(familiarity, Sequence | np.ndarray):
         levels = [float(f) for f in familiarity]
     else:
         levels = [float(familiarity)] * n
+    side = int(rng.choice([-1, 1])) if habit is None else habit
     out = []
     for f in levels[:n]:
         per_arm = {}
-        for arm, cs in corrected_sample(task, skill_at(f), rng).items():
+        for arm, cs in corrected_sample(task, skill_at(f), rng, habit=side).items():
             guided = np.vstack([cs.original[cs.cut], cs.modified])
             per_arm[arm] = Sample.from_correction(cs.original, cs.cut, guided, cs.connect)
         out.append(per_arm[task.arms[0].arm] if len(per_arm) == 1 else Sample.of_arms(per_arm))
@@ -143,6 +152,81 @@ def user_samples(
 def familiarity_curve(trials: int, rate: float = 0.25) -> list[float]:
     """How familiar a first-time user is at each trial: 1 − exp(−rate·k) (Table 1's growing familiarity)."""
     return [float(1.0 - np.exp(-rate * k)) for k in range(trials)]
+
+
+PAPER_TABLE1_TRIALS = (5, 10, 15, 20)
+# Table 1: the paper's one user, still learning the robot, gave an HGL trajectory of reward −1.127 after 5 trials
+# (it knocked a bottle); a good single-arm path scores about −0.099 (docs/learning.md §7).
+PAPER_TABLE1_NOVICE = -1.127
+PAPER_GOOD_PATH = -0.099
+USER_SHARE = 10  # simulated users per job of hgl_reward_table (fixed: the numbers do not depend on the workers)
+
+
+def _hgl_users(job: dict[str, Any]) -> dict[str, Any]:
+    """HGL after each N of ``trials`` for some users (a job of :func:`hgl_reward_table`; a worker runs it)."""
+    task = task_by_name(job["task"])
+    variant: Variant = job["variant"]
+    trials: list[int] = job["trials"]
+    rows = []
+    for seed in job["seeds"]:
+        samples = user_samples(task, max(trials), np.random.default_rng(seed), familiarity_curve(max(trials)))
+        for n in trials:
+            r = variant.hgl(samples[:n], task)
+            rows.append((n, r.reward, r.success, float(np.mean(r.sample_rewards))))
+    return {"rows": rows}
+
+
+def hgl_reward_table(
+    task: Task | str,
+    trials: Sequence[int] = PAPER_TABLE1_TRIALS,
+    sims: int = 100,
+    seed: int = 0,
+    variant: Variant = WAMRT,
+    workers: int | Executor = 1,
+) -> dict[str, Any]:
+    """Table 1: HGL's reward after N trials of a novice synthetic user (:func:`familiarity_curve`), ``sims``
+    users. A user's first N trials are the same for every N and every variant (the prefix of one seeded run)."""
+    task = task_by_name(task) if isinstance(task, str) else task
+    t0 = time.perf_counter()
+    seeds = np.random.SeedSequence([seed, 1, len(task.arms)]).spawn(sims)
+    jobs = [
+        {
+            "task": task.name,
+            "variant": variant,
+            "trials": [int(n) for n in trials],
+            "seeds": seeds[i : i + USER_SHARE],
+            "cost": sum(trials),
+        }
+        for i in range(0, sims, USER_SHARE)
+    ]
+    got = [row for g in _pool_map(_hgl_users, jobs, workers) for row in g["rows"]]
+    rows = []
+    for n in trials:
+        mine = [g for g in got if g[0] == n]
+        rewards = np.array([g[1] for g in mine])
+        rows.append(
+            {
+                "trials": int(n),
+                "hgl_reward": float(rewards.mean()),
+                "hgl_reward_sd": float(rewards.std()),
+                "hgl_reward_median": float(np.median(rewards)),
+                "success_pct": 100.0 * float(np.mean([g[2] for g in mine])),
+                "mean_sample_reward": float(np.mean([g[3] for g in mine])),
+                "paper": PAPER_TABLE1_NOVICE if n == 5 and task.name == "single" else None,
+            }
+        )
+    return {
+        "table": 1,
+        "method": "HGL",
+        "task": task.name,
+        "variant": variant.name,
+        "variant_settings": variant.describe(),
+        "sims": sims,
+        "seed": seed,
+        "rows": rows,
+        "paper": {"novice_after_5": PAPER_TABLE1_NOVICE, "good_path": PAPER_GOOD_PATH},
+        "seconds": time.perf_counter() - t0,
+    }
 
 
 def _row_seed(seed: int, table: str, task: Task, k: int) -> np.random.SeedSequence:

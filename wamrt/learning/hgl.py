@@ -6,7 +6,8 @@
 3. Time alignment of the segments to a reference (Appendix A, :mod:`wamrt.learning.alignment`) and
    resampling to a common length. The paper's reference is the first sample (``reference=0``); wamrt's
    default is the best-rewarded one.
-4. REPS weights p_k of the samples' rewards (eq. 5 on the whole sample trajectories).
+4. REPS weights p_k of the samples' rewards: eq. 5 on the whole sample trajectories (:func:`geometric_rewards`),
+   or the rewards the caller gives (``rewards``: the live learner passes the ones measured on the arm).
 5. Weighted sum of the aligned segments, ξ̄ = Σ_k p_k ξ_k (eq. 3).
 6. Merge (eq. 4): original[:I_cut_min] ++ ξ̄ ++ original[I_con_max + 1:].
 
@@ -20,6 +21,7 @@ from dataclasses import dataclass
 from typing import Unpack
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from wamrt.sample import Sample
 from wamrt.task import Task
@@ -68,26 +70,51 @@ def merge(original: np.ndarray, segment: np.ndarray, cut_min: int, con_max: int)
     return np.concatenate([original[:cut_min], np.asarray(segment, dtype=float), original[con_max + 1 :]])
 
 
+def geometric_rewards(samples: Sequence[Sample], task: Task) -> np.ndarray:
+    """Eq. 5 of each sample's points (K,): the reward HGL weights by when it is given none."""
+    arms = [a.arm for a in task.arms]
+    return np.array([float(evaluate(task, {arm: s.arm(arm).points for arm in arms}).reward) for s in samples])
+
+
+def checked_rewards(rewards: ArrayLike, k: int) -> np.ndarray:
+    """*rewards* as a float array (K,), or a ValueError saying what is wrong (length, a non-finite value)."""
+    try:
+        r = np.array(rewards, dtype=float)  # a copy: the result's sample_rewards are its own
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"HGL rewards are not numbers: {err}") from None
+    if r.shape != (k,):
+        raise ValueError(f"HGL needs one reward per sample: {k} samples, rewards of shape {r.shape}")
+    bad = np.flatnonzero(~np.isfinite(r))
+    if bad.size:
+        listed = ", ".join(f"sample {i}: {float(r[i])!r}" for i in bad)
+        raise ValueError(f"HGL rewards must be finite ({listed})")
+    return r
+
+
 def hgl(
     samples: Sequence[Sample],
     task: Task,
     epsilon: float = 0.5,
     reference: int | None = None,
     n_segment: int | None = None,
+    rewards: ArrayLike | None = None,
     **align_options: Unpack[AlignOptions],
 ) -> HGLResult:
     """Algorithm 2 on ``samples`` (all corrections of the same original trajectory).
 
     ``reference``: index of the sample the segments are aligned to (default: the best reward). ``n_segment``:
-    points of the merged segment (default: the REPS-weighted mean of the segments' lengths).
+    points of the merged segment (default: the REPS-weighted mean of the segments' lengths). ``rewards``: the
+    samples' rewards (K,) for the REPS weights and the default reference, reported as ``sample_rewards``
+    (default: :func:`geometric_rewards`, eq. 5 of their points); a wrong length or a non-finite value is a
+    ValueError.
     """
     if not samples:
         raise ValueError("HGL needs at least one sample")
     arms = [a.arm for a in task.arms]
     per_arm = {arm: [s.arm(arm) for s in samples] for arm in arms}
-    rewards = np.array([float(evaluate(task, {arm: s.arm(arm).points for arm in arms}).reward) for s in samples])
-    w = reps_weights(rewards, epsilon)  # eq. 3: p_k ∝ exp(R_k / η)
-    ref = int(np.argmax(rewards)) if reference is None else reference
+    r = geometric_rewards(samples, task) if rewards is None else checked_rewards(rewards, len(samples))
+    w = reps_weights(r, epsilon)  # eq. 3: p_k ∝ exp(R_k / η)
+    ref = int(np.argmax(r)) if reference is None else reference
     learned, aligned, cuts, cons = {}, {}, {}, {}
     for arm in arms:
         arm_samples = per_arm[arm]
@@ -100,6 +127,4 @@ def hgl(
         learned[arm] = merge(original, mean_segment, cut_min, con_max)  # eq. 4
         aligned[arm], cuts[arm], cons[arm] = al.aligned, cut_min, con_max
     terms = evaluate(task, learned)
-    return HGLResult(
-        learned, w.p, float(w.eta), rewards, float(terms.reward), bool(terms.success), cuts, cons, aligned, ref
-    )
+    return HGLResult(learned, w.p, float(w.eta), r, float(terms.reward), bool(terms.success), cuts, cons, aligned, ref)

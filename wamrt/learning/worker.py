@@ -3,21 +3,29 @@
 Pure and picklable: plain lists in and out, so it runs in a ``spawn`` worker process that never shares the
 daemon's event loop or GIL. Points are (x, y) in each arm's robot frame; the task height is added back by
 the caller.
+
+HGL (and HGAL's start) weights each sample by the reward measured on the arm when its record has one (the
+intervention node's eq. 5 of the tool path the arm took and the bottles the scene saw knocked over), else by
+the geometric eq. 5 of its commanded points; the result says which, per sample (:func:`sample_rewards`).
 """
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import time
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from wamrt.learning.al import ALConfig, al, hgal
-from wamrt.learning.hgl import hgl
+from wamrt.learning.al import ALConfig, al, hgal_init
+from wamrt.learning.hgl import geometric_rewards, hgl
 from wamrt.learning.reward import evaluate
+from wamrt.messages import RewardSource
 from wamrt.sample import Sample
+from wamrt.task import Task
 from wamrt.task import task as task_by_name
 
 
@@ -48,8 +56,50 @@ def samples_from(arms: list[dict[str, dict[str, Any]]]) -> list[Sample]:
     return out
 
 
-def learn(request: dict[str, Any], arms: list[dict[str, dict[str, Any]]]) -> dict[str, Any]:
-    """Run *request* (a LearnRequest as builtins) on the samples; the learned trajectory per arm and figures."""
+def sample_rewards(
+    task: Task, samples: Sequence[Sample], measured: Sequence[Mapping[str, Any]] | None = None
+) -> tuple[np.ndarray, np.ndarray, list[RewardSource]]:
+    """The reward each sample is weighted by (K,), its geometric eq. 5 reward (K,) and where the first came from.
+
+    ``measured[k]``: sample k's record as builtins (``id``, ``reward``: the measured eq. 5 reward, None when
+    no emulator reported the scene). A measured reward is used as it is; a missing one (or no ``measured``)
+    falls back to the geometric reward of the sample's points. A measured reward that is not a finite number
+    ≤ 0 (eq. 5 cannot give one) is a ValueError naming the sample.
+    """
+    geometric = geometric_rewards(samples, task)
+    if measured is None:
+        return geometric, geometric, ["geometric"] * len(samples)
+    if len(measured) != len(samples):
+        raise ValueError(f"{len(measured)} sample records for {len(samples)} samples")
+    used = geometric.copy()
+    sources: list[RewardSource] = []
+    for k, m in enumerate(measured):
+        value = m.get("reward")
+        if value is None:
+            sources.append("geometric")
+            continue
+        name = m.get("id") or f"#{k}"
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"sample {name}: measured reward {value!r} is not a number")
+        r = float(value)
+        if not math.isfinite(r) or r > 0:
+            why = "not finite" if not math.isfinite(r) else "above 0, which eq. 5 (−α·D − B) cannot give"
+            raise ValueError(f"sample {name}: measured reward {r!r} is {why}; fix or remove the record")
+        used[k] = r
+        sources.append("measured")
+    return used, geometric, sources
+
+
+def learn(
+    request: dict[str, Any], arms: list[dict[str, dict[str, Any]]], measured: Sequence[Mapping[str, Any]] | None = None
+) -> dict[str, Any]:
+    """Run *request* (a LearnRequest as builtins) on the samples; the learned trajectory per arm and figures.
+
+    ``measured``: the samples' records (``id``, ``reward``) in the order of *arms*, whose measured rewards HGL
+    weights by (:func:`sample_rewards`; None: the geometric ones). The result lists, per sample, the rewards
+    used (``sample_rewards``), their ``reward_source`` ("measured" or "geometric"), the ``geometric_rewards``
+    and the REPS ``weights`` (HGL, HGAL; empty for AL, which uses no sample).
+    """
     t0 = time.monotonic()
     task = task_by_name(request["task"])
     method = request["method"]
@@ -58,15 +108,22 @@ def learn(request: dict[str, Any], arms: list[dict[str, dict[str, Any]]]) -> dic
         raise ValueError(f"{method} needs at least one corrected sample of the {task.name} task")
     rng = np.random.default_rng(int(request["seed"]))
     config = ALConfig(rollouts=int(request["rollouts"]), updates=int(request["updates"]))
-    if method == "HGL":
-        r = hgl(samples, task, epsilon=float(request["epsilon"]))
-        trajectories, curve = r.trajectories, [float(np.mean(r.sample_rewards)), r.reward]
-    elif method == "AL":
+    epsilon = float(request["epsilon"])
+    used = geometric = weights = np.zeros(0)
+    sources: list[RewardSource] = []
+    if method == "AL":
         res = al(task, config, rng)
         trajectories, curve = {k: v[0] for k, v in res.trajectories(task).items()}, res.curve[0].tolist()
     else:
-        _, res = hgal(task, samples, config, rng, hgl_epsilon=float(request["epsilon"]))
-        trajectories, curve = {k: v[0] for k, v in res.trajectories(task).items()}, res.curve[0].tolist()
+        used, geometric, sources = sample_rewards(task, samples, measured)
+        first = hgl(samples, task, epsilon, rewards=used)
+        weights = first.weights
+        if method == "HGL":
+            trajectories, curve = first.trajectories, [float(np.mean(first.sample_rewards)), first.reward]
+        else:  # HGAL: AL from the Gaussian the HGL merge implies, its covariance weighted as HGL weighted
+            mean, cov = hgal_init(task, samples, first, config)
+            res = al(task, config, rng, 1, mean, cov)
+            trajectories, curve = {k: v[0] for k, v in res.trajectories(task).items()}, res.curve[0].tolist()
     terms = evaluate(task, trajectories)
     return {
         "trajectories": {k: np.asarray(v).tolist() for k, v in trajectories.items()},
@@ -74,4 +131,8 @@ def learn(request: dict[str, Any], arms: list[dict[str, dict[str, Any]]]) -> dic
         "success": bool(terms.success),
         "curve": [float(c) for c in curve],
         "seconds": time.monotonic() - t0,
+        "sample_rewards": [float(r) for r in used],
+        "geometric_rewards": [float(r) for r in geometric],
+        "reward_source": sources,
+        "weights": [float(p) for p in weights],
     }

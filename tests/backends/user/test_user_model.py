@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from wamrt.backends.user import model as um
-from wamrt.task import DUAL, SINGLE, Task
+from wamrt.task import DUAL, SINGLE, Task, nearest_after, shared_connect
 
 SEEDS = range(150)
 
@@ -94,16 +94,89 @@ def test_path_starts_at_the_cut_runs_at_10_hz_and_ends_near_the_line_past_the_bo
         np.testing.assert_allclose(p.steering.start + p.steering.clean(np.array(1e3)), p.end, atol=1e-12)
 
 
+def _hand_at(plan, arm, bottle_along: float) -> np.ndarray:
+    """The hand's displacement (camera frame) since the cut when the clean path is level with *bottle_along*."""
+    i = int(np.argmin(np.abs(along(arm, plan.clean) - bottle_along)))
+    d = plan.clean[i] - plan.clean[0]
+    return arm.camera_to_robot.T @ np.array([*d, 0.0])
+
+
 def test_detour_side_makes_both_hands_push_forward_in_the_dual_task():
+    """Habit +1: beside the first bottle both hands push towards the camera; beside the last both pull back (the
+    S, mirrored between the arms: each arm's frame is the other's turned 180°)."""
     plans = um.plan_task(DUAL, "practised", np.random.default_rng(3))
     assert plans["arm1"].cut == plans["arm2"].cut  # one gesture stops both arms
     assert len(plans["arm1"].path) == len(plans["arm2"].path)
-    mid = len(plans["arm1"].path) // 2
     for arm in DUAL.arms:
-        d = plans[arm.arm].clean[mid] - plans[arm.arm].clean[0]
-        hand = arm.camera_to_robot.T @ np.array([*d, 0.0])
-        assert hand[2] < -0.08  # towards the camera
-    assert plans["arm2"].clean[:, 0].min() < 0.4  # arm 2 goes round towards its own base
+        first, last = along(arm, arm.bottle_xy[0]), along(arm, arm.bottle_xy[-1])
+        assert _hand_at(plans[arm.arm], arm, first)[2] < -0.08  # towards the camera
+        assert _hand_at(plans[arm.arm], arm, last)[2] > 0.0  # and back the other way past the last bottle
+    assert plans["arm2"].clean[:, 0].min() < 0.4  # arm 2 goes round towards its own base first
+
+
+def lateral(arm, xy) -> np.ndarray:
+    """Signed offset of points from the arm's line along its outward normal (um.line_frame)."""
+    origin, _, n = um.line_frame(arm)
+    return (np.asarray(xy) - origin) @ n
+
+
+def test_corrections_are_s_shaped_the_lateral_offset_changes_sign_between_the_bottles():
+    for task in (SINGLE, DUAL):
+        for seed in range(60):
+            samples = um.corrected_sample(task, "practised", np.random.default_rng(seed))
+            signs = []
+            for arm in task.arms:
+                s = samples[arm.arm]
+                pos = along(arm, s.modified)
+                off = lateral(arm, s.modified)
+                at = [off[np.argmin(np.abs(pos - along(arm, b)))] for b in arm.bottle_xy]
+                assert at[0] * at[-1] < 0, (task.name, seed, arm.arm, at)  # one side, then the other
+                assert min(abs(at[0]), abs(at[-1])) > um.PRESETS["practised"].margin_m - 0.05
+                signs.append(np.sign(at[0]))
+            assert len(set(signs)) == 1  # dual: the same S in each arm's own frame (mirrored in the room)
+
+
+def test_the_habit_picks_the_side_and_a_novice_changes_sides():
+    def first_side(skill, habit, seed):
+        s = um.corrected_sample(SINGLE, skill, np.random.default_rng(seed), habit=habit)["arm1"]
+        arm = SINGLE.arms[0]
+        pos = along(arm, s.modified)
+        return np.sign(lateral(arm, s.modified)[np.argmin(np.abs(pos - along(arm, arm.bottle_xy[0])))])
+
+    for habit in (1, -1):
+        assert all(first_side("practised", habit, seed) == habit for seed in range(40))  # switch_p = 0
+    switched = np.mean([first_side("first_time", 1, seed) == -1 for seed in range(300)])
+    p = um.PRESETS["first_time"].switch_p
+    assert abs(switched - p) < 3 * np.sqrt(p * (1 - p) / 300)  # mirrored at the documented rate
+
+
+@pytest.mark.parametrize("task", [SINGLE, DUAL], ids=lambda t: t.name)
+def test_first_time_users_knock_bottles_at_the_documented_rate(task: Task):
+    """um.NOVICE_KNOCK_RATE was measured on seeds 0..299; other seeds must agree within 3 binomial sd."""
+    seeds = range(1000, 1300)
+    knocked = [
+        any(s.knocked for s in um.corrected_sample(task, "first_time", np.random.default_rng(seed)).values())
+        for seed in seeds
+    ]
+    p = um.NOVICE_KNOCK_RATE[task.name]
+    assert abs(np.mean(knocked) - p) < 3 * np.sqrt(p * (1 - p) / len(seeds))
+    practised = [
+        any(s.knocked for s in um.corrected_sample(task, "practised", np.random.default_rng(seed)).values())
+        for seed in seeds
+    ]
+    assert np.mean(practised) <= 0.05 < p  # familiarity makes the knocks rare
+
+
+def test_novice_failure_modes_are_drawn_from_the_skill():
+    novice, practised = um.PRESETS["first_time"], um.PRESETS["practised"]
+    rng = np.random.default_rng(0)
+    intents = [um.draw_path(novice, rng) for _ in range(400)]
+    grazes = np.mean([i.graze >= 0 for i in intents])
+    assert abs(grazes - novice.graze_p) < 0.07
+    assert all((i.margin_in, i.margin_out)[i.graze] == novice.graze_m for i in intents if i.graze >= 0)
+    assert abs(np.mean([i.hesitate_s > 0 for i in intents]) - novice.hesitate_p) < 0.07
+    calm = [um.draw_path(practised, rng) for _ in range(100)]
+    assert all(i.graze < 0 and i.hesitate_s == 0 for i in calm)
 
 
 def test_posture_always_within_the_fsm_deadline():
@@ -143,13 +216,15 @@ def test_corrected_sample_segments_are_consistent(task: Task):
             # the segments join: the modified part leaves the cut point and ends next to I_con
             assert np.linalg.norm(s.modified[0] - s.original[s.cut]) < 0.01
             gap = np.linalg.norm(s.original[s.cut + 1 :] - s.modified[-1], axis=1)
-            assert s.connect == s.cut + 1 + int(np.argmin(gap))
             assert gap.min() < 0.06
             assert s.length == pytest.approx(um.path_length(s.points))
             assert set(s.knocked) <= set(arm.bottles)
             assert s.knocked == tuple(
                 k for k, d in zip(um.bottle_names(arm), s.clearance, strict=True) if d < task.clearance
             )
+        # one I_con for every arm: the FSM's rule, the index of the arm closest to its own trajectory
+        nearest = {a: nearest_after(s.original, s.modified[-1], s.cut) for a, s in samples.items()}
+        assert {s.connect for s in samples.values()} == {shared_connect(nearest)}
 
 
 def test_practised_users_make_shorter_cleaner_detours_than_first_time_users():
@@ -167,8 +242,10 @@ def test_practised_users_make_shorter_cleaner_detours_than_first_time_users():
     assert best[1] <= mid[1] < first[1]  # knocks per trial
     assert first[1] > 0.1  # first-time users do clip bottles sometimes
     assert best[1] < 0.03
-    assert best[2] >= 0.1  # a clean detour keeps the wrist housing off the bottles
-    assert 0.9 < best[0] < 1.1  # about Table 1's 1 m
+    # a clean S keeps the tool ≥ 9 cm from the centres (it crosses midway: at most 0.1 m from both bottles)
+    assert best[2] >= 0.09
+    # an S round two bottles 0.2 m apart is longer than Table 1's ~1 m path (docs/learning.md §7.1)
+    assert 1.1 < best[0] < 1.35
 
 
 def test_first_time_users_sometimes_make_long_detours():

@@ -21,7 +21,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from wamrt.task import POSTURE_WINDOW_S, ArmTask, Task, nearest_after
+from wamrt.task import POSTURE_WINDOW_S, ArmTask, Task, nearest_after, shared_connect
 
 RAISE_DETECT_FRACTION = 0.72  # part of the raise after which the hand is "clearly above the head" (measured)
 HOLD_S = 0.5  # the gesture's hold time (the tracker's default)
@@ -56,6 +56,12 @@ class Skill:
     tremor_m: float  # amplitude of the hand's tremor
     noise_m: float  # tracking noise per sample (sd, per axis)
     timing_sd: float  # relative sd of every duration, per trial
+    s_shape_p: float = 1.0  # probability the detour is S-shaped (first bottle on one side, the last on the other)
+    switch_p: float = 0.0  # probability a trial's S (or side) is the mirror of the user's habit (changing sides)
+    graze_p: float = 0.0  # probability one pass aims too close to its bottle (``graze_m`` from its centre)
+    graze_m: float = 0.05  # the lateral distance of such a pass (inside the 0.075 m no-collision zone)
+    hesitate_p: float = 0.0  # probability of a hesitation before crossing between the bottles
+    hesitate_s: float = 0.8  # mean length of that pause
 
 
 PRESETS: dict[str, Skill] = {
@@ -85,6 +91,9 @@ PRESETS: dict[str, Skill] = {
         tremor_m=0.003,
         noise_m=0.0015,
         timing_sd=0.2,
+        switch_p=0.4,
+        graze_p=0.25,
+        hesitate_p=0.35,
     ),
     "intermediate": Skill(
         "intermediate",
@@ -112,6 +121,9 @@ PRESETS: dict[str, Skill] = {
         tremor_m=0.002,
         noise_m=0.0015,
         timing_sd=0.12,
+        switch_p=0.12,
+        graze_p=0.06,
+        hesitate_p=0.1,
     ),
     "practised": Skill(
         "practised",
@@ -141,6 +153,9 @@ PRESETS: dict[str, Skill] = {
         timing_sd=0.06,
     ),
 }
+# Share of first-time users' trials that knock a bottle (any arm), measured on seeds 0..299 of
+# corrected_sample(task, "first_time", default_rng(seed)); tests/backends/user checks other seeds agree.
+NOVICE_KNOCK_RATE = {"single": 0.44, "dual": 0.64}
 _LADDER = (0.0, 0.5, 1.0)  # familiarity of first_time, intermediate, practised
 
 
@@ -241,6 +256,14 @@ class PathIntent:
     tremor_amp: np.ndarray  # (J,) m
     tremor_phase: np.ndarray  # (J, 3) rad, per axis (robot x, y; the third is the hand's height)
     wide: bool
+    orient: int = 1  # side of the first pass: +1 the arm's outward normal (:func:`line_frame`), −1 the other
+    s_shape: bool = True  # the last bottle on the other side (an S) rather than on the same one
+    graze: int = -1  # the pass aimed too close to its bottle: 0 the first, 1 the last, −1 none
+    hesitate_s: float = 0.0  # pause before crossing between the bottles (S) or before the last leg
+
+
+CROSS = 0.4  # an S stays out beside the first bottle for 40 % of the gap to the last, and crosses in the middle 20 %
+LEGS = 5  # at most five primary sub-movements: out, beside the first bottle, across, beside the last, back
 
 
 def _pos(rng: np.random.Generator, mean: float, sd: float, lo: float) -> float:
@@ -265,8 +288,16 @@ def draw_timing(skill: Skill, rng: np.random.Generator, hold_s: float = HOLD_S) 
     )
 
 
-def draw_path(skill: Skill, rng: np.random.Generator) -> PathIntent:
-    """One arm's detour choices: margins (sometimes a long detour), where to rejoin, overshoot, tremor."""
+def draw_orientation(skill: Skill, rng: np.random.Generator, habit: int = 1) -> int:
+    """The side of a trial's first pass: the user's *habit* (±1), mirrored with probability ``switch_p``.
+
+    One draw per trial, shared by both arms (one person: in the dual task the other hand mirrors it)."""
+    return (1 if habit >= 0 else -1) * (-1 if rng.random() < skill.switch_p else 1)
+
+
+def draw_path(skill: Skill, rng: np.random.Generator, orient: int = 1) -> PathIntent:
+    """One arm's detour choices: margins (sometimes a long detour), S or one-sided, a graze, a hesitation,
+    where to rejoin, overshoot, tremor; the first pass on side *orient* (:func:`draw_orientation`)."""
     margin = _pos(rng, skill.margin_m, skill.margin_sd_m, 0.03)
     margin_out = _pos(rng, margin, 0.4 * skill.margin_sd_m, 0.03)
     wide = bool(rng.random() < skill.wide_p)
@@ -274,14 +305,17 @@ def draw_path(skill: Skill, rng: np.random.Generator) -> PathIntent:
     approach = _pos(rng, skill.approach_m, 0.35 * skill.approach_m + 0.005, -0.02)
     exit_ = _pos(rng, skill.approach_m, 0.35 * skill.approach_m + 0.005, -0.01)
     rejoin = _pos(rng, skill.rejoin_m, skill.rejoin_sd_m, 0.05)
-    overshoot = np.abs(rng.normal(skill.overshoot, 0.5 * skill.overshoot + 1e-9, 3))
-    pace = np.exp(rng.normal(0.0, skill.timing_sd, 3))
+    overshoot = np.abs(rng.normal(skill.overshoot, 0.5 * skill.overshoot + 1e-9, LEGS))
+    pace = np.exp(rng.normal(0.0, skill.timing_sd, LEGS))
     freq = np.array([rng.uniform(0.5, 1.2), rng.uniform(1.5, 3.0), rng.uniform(8.0, 11.0)])
     amp = skill.tremor_m * np.array([1.0, 0.5, 0.25]) * rng.uniform(0.7, 1.3, 3)
     phase = rng.uniform(0.0, 2.0 * math.pi, (3, 3))
+    s_shape = bool(rng.random() < skill.s_shape_p)
+    graze = int(rng.integers(0, 2)) if rng.random() < skill.graze_p else -1
+    hesitate = float(rng.uniform(0.5, 1.5)) * skill.hesitate_s if rng.random() < skill.hesitate_p else 0.0
     return PathIntent(
-        margin_in=margin + extra,
-        margin_out=margin_out + extra,
+        margin_in=margin + extra if graze != 0 else skill.graze_m,
+        margin_out=margin_out + extra if graze != 1 else skill.graze_m,
         approach=approach,
         exit=exit_,
         rejoin=rejoin,
@@ -292,6 +326,10 @@ def draw_path(skill: Skill, rng: np.random.Generator) -> PathIntent:
         tremor_amp=amp,
         tremor_phase=phase,
         wide=wide,
+        orient=1 if orient >= 0 else -1,
+        s_shape=s_shape,
+        graze=graze,
+        hesitate_s=hesitate,
     )
 
 
@@ -376,20 +414,38 @@ def build_steering(
     along = (arm_task.bottle_xy - origin) @ u
     span = float(np.linalg.norm(np.subtract(arm_task.end, arm_task.start)))
     ahead = along[along > a_c - 0.02]
+    sign = float(intent.orient)
     if ahead.size:
-        a_in = max(float(ahead.min()) - intent.approach, a_c + 0.02)
-        a_out = max(float(ahead.max()) + intent.exit, a_in + 0.02)
-        a_end = min(a_out + intent.rejoin, max(span - 0.03, a_out + 0.03))
-        coords = [(a_in, intent.margin_in), (a_out, intent.margin_out), (a_end, intent.offset)]
+        first, last = float(ahead.min()), float(ahead.max())
+        a_in = max(first - intent.approach, a_c + 0.02)
+        if intent.s_shape and ahead.size > 1:  # besign the first bottle, across between them, besign the last
+            gap = last - first  # out besign the first bottle until CROSS of the gap, across, besign the last
+            a_past = max(first + CROSS * gap, a_in + 0.02)
+            a_before = max(last - CROSS * gap, a_past + 0.02)
+            a_out = max(last + intent.exit, a_before + 0.02)
+            a_end = min(a_out + intent.rejoin, max(span - 0.03, a_out + 0.03))
+            coords = [
+                (a_in, sign * intent.margin_in),
+                (a_past, sign * intent.margin_in),
+                (a_before, -sign * intent.margin_out),
+                (a_out, -sign * intent.margin_out),
+                (a_end, intent.offset),
+            ]
+        else:  # one sign for every bottle ahead
+            a_out = max(last + intent.exit, a_in + 0.02)
+            a_end = min(a_out + intent.rejoin, max(span - 0.03, a_out + 0.03))
+            coords = [(a_in, sign * intent.margin_in), (a_out, sign * intent.margin_out), (a_end, intent.offset)]
     else:
         a_end = min(a_c + intent.rejoin, max(span - 0.03, a_c + 0.03))
-        coords = [(0.5 * (a_c + a_end), 0.5 * intent.margin_in), (a_end, intent.offset)]
+        coords = [(0.5 * (a_c + a_end), 0.5 * sign * intent.margin_in), (a_end, intent.offset)]
     vias = np.array([origin + a * u + b * n for a, b in coords])
     legs = np.diff(np.vstack([start, vias]), axis=0)
     k = len(legs)
     dist = np.linalg.norm(legs, axis=1)
     dur = np.maximum(0.35, (0.25 + dist / skill.speed_mps) * intent.pace[:k])
     onsets = np.concatenate([[0.0], np.cumsum(dur[:-1] - np.minimum(skill.blend_s, 0.5 * dur[:-1]))])
+    if intent.hesitate_s > 0.0 and k > 1:  # a pause before crossing (S) or before the last leg
+        onsets[min(2, k - 1) :] += intent.hesitate_s
     o = intent.overshoot[:k, None]
     corr_dur = np.maximum(0.3, 0.5 * dur)
     deltas = np.vstack([legs * (1.0 + o), -legs * o])
@@ -456,13 +512,18 @@ def plan_task(
     rate_hz: float | None = None,
     hold_s: float = HOLD_S,
     sides: dict[str, int] | None = None,
+    habit: int = 1,
 ) -> dict[str, Intervention]:
-    """One intervention per arm of *task*, with one shared decision, cut and release (one gesture for both)."""
+    """One intervention per arm of *task*, with one shared decision, cut and release (one gesture for both).
+
+    *habit*: the side (±1) this user passes the first bottle on, mirrored in a trial with probability
+    ``skill.switch_p`` (:func:`draw_orientation`); *sides* flips an arm's outward normal (:func:`line_frame`)."""
     skill = as_skill(skill)
     n = n_points or task.n_points
     rate = rate_hz or task.rate_hz
     timing = draw_timing(skill, rng, hold_s)
-    intents = [draw_path(skill, rng) for _ in task.arms]
+    orient = draw_orientation(skill, rng, habit)
+    intents = [draw_path(skill, rng, orient) for _ in task.arms]
     lines = [a.line(n) for a in task.arms]
     decide = min(_decision_index(line, a, timing.lead_m) for line, a in zip(lines, task.arms, strict=True))
     t_trigger = decide / rate + timing.reaction_s
@@ -562,11 +623,13 @@ def assemble(
     recorded: np.ndarray,
     clearance: float,
     plan: Intervention | None = None,
+    connect: int | None = None,
 ) -> CorrectedSample:
-    """Algorithm 1's three segments from the points recorded while following (``recorded[0]`` = cut point)."""
+    """Algorithm 1's three segments from the points recorded while following (``recorded[0]`` = cut point);
+    I_con is *connect* when given (the dual task's shared index), else this arm's own nearest point."""
     modified = np.asarray(recorded, dtype=float)[1:]
     last = modified[-1] if len(modified) else original[cut]
-    con = connect_index(original, last, cut)
+    con = connect_index(original, last, cut) if connect is None else connect
     points = np.vstack([original[: cut + 1], modified, original[con:]])
     names = bottle_names(arm_task)
     dist = segment_distances(points, arm_task.bottle_xy)
@@ -575,12 +638,19 @@ def assemble(
 
 
 def corrected_sample(
-    task: Task, skill: Skill | str | float, rng: np.random.Generator, *, hold_s: float = HOLD_S
+    task: Task, skill: Skill | str | float, rng: np.random.Generator, *, hold_s: float = HOLD_S, habit: int = 1
 ) -> dict[str, CorrectedSample]:
-    """The trajectory Algorithm 1 produces per arm when the robot follows the hands instantly."""
-    plans = plan_task(task, skill, rng, hold_s=hold_s)
+    """The trajectory Algorithm 1 produces per arm when the robot follows the hands instantly.
+
+    Every arm reconnects at the FSM's one I_con (:func:`wamrt.task.shared_connect`, the rule
+    :class:`~wamrt.intervention.fsm.InterventionFSM` applies): the index of the arm whose last guided point is
+    closest to its own original trajectory."""
+    plans = plan_task(task, skill, rng, hold_s=hold_s, habit=habit)
+    lines = {a.arm: a.line(task.n_points) for a in task.arms}
+    nearest = {a.arm: nearest_after(lines[a.arm], plans[a.arm].path[-1], plans[a.arm].cut) for a in task.arms}
+    con = shared_connect(nearest)
     out: dict[str, CorrectedSample] = {}
     for a in task.arms:
         plan = plans[a.arm]
-        out[a.arm] = assemble(a, a.line(task.n_points), plan.cut, plan.path, task.clearance, plan)
+        out[a.arm] = assemble(a, lines[a.arm], plan.cut, plan.path, task.clearance, plan, connect=con)
     return out

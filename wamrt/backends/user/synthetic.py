@@ -31,6 +31,7 @@ from wamrt.backends.user.model import (
     Timing,
     as_skill,
     build_steering,
+    draw_orientation,
     draw_path,
     draw_timing,
     min_jerk,
@@ -150,10 +151,12 @@ class SyntheticUser:
         camera_height: float = CAMERA_HEIGHT_M,
         body: BodyParams | None = None,
         source: str = "synthetic",
+        habit: int = 1,
     ) -> None:
         self.task = task_named(task) if isinstance(task, str) else task
         self.skill = as_skill(skill)
         self.seed = int(seed)
+        self.habit = 1 if habit >= 0 else -1  # the side of the first pass this user prefers (draw_orientation)
         self.hold_s = hold_s
         self.source = source
         self.body = body or BodyParams.draw(np.random.default_rng([self.seed, 1]), camera_height)
@@ -168,7 +171,8 @@ class SyntheticUser:
         """Forget the last intervention and watch again, with fresh draws (the next trial of the same person)."""
         self.trial += 1
         self.timing: Timing = draw_timing(self.skill, self._rng, self.hold_s)
-        self.intents: dict[str, PathIntent] = {a.arm: draw_path(self.skill, self._rng) for a in self.task.arms}
+        orient = draw_orientation(self.skill, self._rng, self.habit)  # one per trial, both hands
+        self.intents: dict[str, PathIntent] = {a.arm: draw_path(self.skill, self._rng, orient) for a in self.task.arms}
         self.timeline: Timeline | None = None
         self.steering: dict[str, Steering] | None = None
         self._observed: dict[str, tuple[float, np.ndarray]] = {}
