@@ -113,3 +113,58 @@ def test_version() -> None:
 
     r = _wamrt("--version")
     assert r.returncode == 0 and r.stdout.strip() == f"wamrt {__version__}"
+
+
+def test_echo_ndjson_once_and_field(start_daemon) -> None:
+    import time
+
+    d = start_daemon()
+    before = time.time()
+    r = _wamrt("echo", "alive/system/state", "--once", "--json", "--config", str(d.config))
+    assert r.returncode == 0, r.stderr
+    (line,) = r.stdout.splitlines()  # --once: one message; NDJSON: one object per line, `| jq` ready
+    rec = json.loads(line)
+    assert rec["key"] == "wamrt/test/alive/system/state" and rec["type"] == "NodeState"
+    assert before <= rec["received"] <= time.time() and rec["message"]["node"] == "system"
+
+    r = _wamrt("echo", "alive/system/state", "-n", "2", "--field", "phase", "--config", str(d.config))
+    assert r.returncode == 0, r.stderr
+    assert [line.split() for line in r.stdout.splitlines()] == [["wamrt/test/alive/system/state", '"running"']] * 2
+    r = _wamrt("echo", "alive/system/state", "--once", "--json", "--field", "phase", "--config", str(d.config))
+    assert json.loads(r.stdout)["value"] == "running" and json.loads(r.stdout)["field"] == "phase"
+
+    r = _wamrt(
+        "echo", "alive/system/state", "--once", "--field", "no.such", "--timeout", "3", "--config", str(d.config)
+    )
+    assert r.returncode == 1 and r.stdout == ""  # nothing had the field: no line, and said once
+    assert r.stderr.count("has no field 'no.such'") == 1 and "Traceback" not in r.stderr
+    assert d.stop() == 0
+
+
+def test_topics_and_hz(start_daemon) -> None:
+    d = start_daemon()
+    r = _wamrt("topics", "--seconds", "3", "--json", "--config", str(d.config))
+    assert r.returncode == 0, r.stderr
+    rows = {row["key"]: row for row in json.loads(r.stdout)}
+    state = rows["wamrt/test/alive/system/state"]
+    assert state["type"] == "NodeState" and state["count"] >= 1 and state["rate_hz"] > 0
+    r = _wamrt("topics", "--seconds", "3", "--config", str(d.config))
+    assert r.stdout.splitlines()[0].split() == ["KEY", "TYPE", "COUNT", "RATE", "Hz", "BYTES/msg"]
+
+    r = _wamrt("hz", "alive/system/state", "--count", "3", "--seconds", "30", "--json", "--config", str(d.config))
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)["wamrt/test/alive/system/state"]
+    assert got["count"] == 3 and got["rate_hz"] > 0 and got["intervals_s"]["min"] <= got["intervals_s"]["max"]
+    r = _wamrt("hz", "nothing/here", "--seconds", "1", "--config", str(d.config))
+    assert r.returncode == 1 and "nothing published on wamrt/test/nothing/here" in r.stderr
+    assert d.stop() == 0
+
+
+def test_field_paths() -> None:
+    from wamrt.cli.monitor import field_of
+    from wamrt.messages import NodeState
+
+    msg = NodeState(node="n", kind="k", phase="running", host="h", pid=1)
+    assert field_of(msg, "phase") == "running"
+    with pytest.raises(KeyError, match="nope"):
+        field_of(msg, "phase.nope")
