@@ -33,7 +33,24 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for group in (daemon, monitor, operate, bench, emulator, demo, experiment, oni, samples, skeleton):
         group.add_parsers(sub)
+    _every_command(sub)
     return p
+
+
+def _every_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """What every (sub)command gets: a description (its one-line help, where it has none of its own) and
+    ``-v/--verbose`` after the command too (``wamrt echo KEY -v``; SUPPRESS: it never resets the global one)."""
+    helps = {a.dest: a.help for a in sub._choices_actions}
+    for name, parser in sub.choices.items():
+        if not parser.description and helps.get(name):
+            parser.description = helps[name]
+        if "--verbose" not in parser._option_string_actions:
+            parser.add_argument(
+                "-v", "--verbose", action="store_true", default=argparse.SUPPRESS, help="debug logs and tracebacks"
+            )
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                _every_command(action)
 
 
 def one_line(text: str) -> str:

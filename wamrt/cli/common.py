@@ -26,9 +26,29 @@ if TYPE_CHECKING:
 EXIT_ERROR = 2
 
 
+class DefaultsFormatter(argparse.HelpFormatter):
+    """Help with every option's default shown, ``(default: X)``, unless its help already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if (
+            not text
+            or "default" in text
+            or action.default in (None, False, argparse.SUPPRESS)
+            or not (action.option_strings or action.nargs in ("?", "*"))
+        ):
+            return action.help
+        return f"{text} (default: %(default)s)"
+
+
 class Parser(argparse.ArgumentParser):
     """An argument parser whose usage errors are one line, ``wamrt: error: COMMAND: MESSAGE``, exit 2 (its
-    subcommands' parsers are of this class too: argparse makes them of their parent's)."""
+    subcommands' parsers are of this class too: argparse makes them of their parent's), and whose help shows
+    the defaults."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", DefaultsFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         where = self.prog.removeprefix("wamrt").strip()

@@ -42,7 +42,7 @@ def emulate_config(cfg: Config, args: argparse.Namespace) -> Config:
     from wamrt.session import tool_endpoints
 
     arms = [arm_spec(a) for a in args.arm] if args.arm else cfg.arms or [ArmConfig(name="arm1")]
-    nodes = [NodeConfig(name="system", kind="system")]  # `wamrt status` lists the emulator too
+    nodes = [NodeConfig(name="system", kind="system")]  # `wamrt nodes` lists the emulator too
     for i, arm in enumerate(arms):
         if arm.can.interface != "socketcand":
             raise WamrtError(

@@ -229,7 +229,8 @@ def markdown(
         first = t3["tables"][0]
         parts += [
             "",
-            f"## Table 3: HGAL success % per N HGL rollouts (AL {first['updates']} updates × {first['rollouts']} rollouts)",
+            f"## Table 3: HGAL success % per N HGL rollouts "
+            f"(AL {first['updates']} updates × {first['rollouts']} rollouts)",
             "",
         ]
         for task in sorted({t["task"] for t in t3["tables"]}, key=["single", "dual"].index):
