@@ -17,6 +17,7 @@ import os
 import sys
 import traceback
 from collections.abc import Sequence
+from typing import Any
 
 from wamrt import __version__
 from wamrt.errors import ConfigError, WamrtError
@@ -37,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _every_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+def _every_command(sub: argparse._SubParsersAction[Any]) -> None:
     """What every (sub)command gets: a description (its one-line help, where it has none of its own) and
     ``-v/--verbose`` after the command too (``wamrt echo KEY -v``; SUPPRESS: it never resets the global one)."""
     helps = {a.dest: a.help for a in sub._choices_actions}

@@ -45,6 +45,7 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
             "learning",
             "tracker",
             "soak",
+            "tracking",
         ],
     )
     bench.add_argument(

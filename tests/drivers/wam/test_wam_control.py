@@ -64,6 +64,31 @@ def test_gains_are_libbarretts_and_slice_to_4dof():
         ctl.Gains(kp=[1, 2], kd=[1], limit=[1, 2])
 
 
+def test_gains_carry_the_compliant_terms_with_their_defaults():
+    g = ctl.Gains()
+    assert g.friction_on and g.integral_on  # on by default
+    np.testing.assert_array_equal(g.ki, 2.0 * g.kp)
+    np.testing.assert_array_equal(g.integral_limit, [2.5, 4, 1.5, 1.5, 0.5, 0.5, 0.5])
+    np.testing.assert_array_equal(g.friction, arm_params("wam7w").friction)
+    np.testing.assert_array_equal(g.viscous, arm_params("wam7w").damping)
+    np.testing.assert_array_equal(g.friction_scale, 1.0)
+    assert g.v_eps == ctl.FRICTION_V_EPS == 0.02
+    np.testing.assert_array_equal(g.coulomb_ff, g.friction)
+    np.testing.assert_array_equal(g.ki_used, g.ki)
+    assert np.all(g.integral_limit < 0.25 * TORQUE_LIMIT)  # well below the torque limits
+    g4 = ctl.Gains.for_model("wam4", friction_scale=0.5)
+    np.testing.assert_array_equal(g4.coulomb_ff, 0.5 * arm_params("wam4").friction)
+    np.testing.assert_array_equal(g4.integral_limit, g.integral_limit[:4])
+    plain = g.plain()
+    assert not plain.friction_on and not plain.integral_on
+    np.testing.assert_array_equal(plain.coulomb_ff, 0.0)
+    np.testing.assert_array_equal(plain.viscous_ff, 0.0)
+    np.testing.assert_array_equal(plain.ki_used, 0.0)
+    np.testing.assert_array_equal(plain.ki, g.ki)  # the gains stay, only the terms are off
+    law = g.law_floats()
+    assert law.ki == g.ki.tolist() and law.torque_limit == TORQUE_LIMIT.tolist() and law.v_eps == g.v_eps
+
+
 # ---------------------------------------------------------------------------------- velocity filter
 
 
@@ -229,17 +254,38 @@ def test_joint_torques_batched_and_4dof():
     np.testing.assert_allclose(tau, 0.005 * g4.kp + kin.gravity_torques(q, "wam4"))
 
 
+LAWS = {  # the compliant terms on and off: every combination is a law the driver may run
+    "both": ctl.Gains(),
+    "plain": ctl.Gains().plain(),
+    "friction": ctl.Gains(integral_on=False),
+    "integral": ctl.Gains(friction_on=False),
+    "tuned": ctl.Gains(friction_scale=[1.5, 0.5, 1, 0, 2, 1, 1], ki=ctl.Gains().kp, v_eps=0.1),
+}
+fractions = st.lists(st.floats(-1.0, 1.0), min_size=7, max_size=7).map(np.array)
+
+
 @settings(max_examples=100)
-@given(err=joint_vectors, derr=joint_vectors, grav=st.lists(st.floats(-40, 40), min_size=7, max_size=7))
-def test_joint_torques_bounds(err, derr, grav):
-    g = ctl.Gains()
+@given(
+    err=joint_vectors,
+    derr=joint_vectors,
+    grav=st.lists(st.floats(-40, 40), min_size=7, max_size=7),
+    law=st.sampled_from(sorted(LAWS)),
+    integral=fractions,
+)
+def test_joint_torques_bounds(err, derr, grav, law, integral):
+    g = LAWS[law]
     grav = np.array(grav)
-    tau, sat = ctl.joint_torques(np.zeros(7), np.zeros(7), err, derr, g, grav)
+    acc = integral * g.integral_limit
+    tau, sat = ctl.joint_torques(np.zeros(7), np.zeros(7), err, derr, g, grav, integral=acc)
     assert np.all(np.abs(tau) <= TORQUE_LIMIT)
     pd = g.kp * err + g.kd * derr
     pd_c = np.clip(pd, -g.limit, g.limit)
-    np.testing.assert_allclose(tau, np.clip(grav + pd_c, -TORQUE_LIMIT, TORQUE_LIMIT))
-    np.testing.assert_array_equal(sat, (np.abs(pd) > g.limit) | (np.abs(grav + pd_c) > TORQUE_LIMIT))
+    ff = g.coulomb_ff * np.tanh(derr / g.v_eps) + g.viscous_ff * derr  # q̇_ref = derr, q̇ = 0
+    np.testing.assert_allclose(tau, np.clip(grav + pd_c + ff + acc, -TORQUE_LIMIT, TORQUE_LIMIT))
+    np.testing.assert_array_equal(sat, (np.abs(pd) > g.limit) | (np.abs(grav + pd_c + ff + acc) > TORQUE_LIMIT))
+    if law == "plain":  # the terms off (and no integral, as the controller keeps it): gravity + PD, bit for bit
+        plain, _ = ctl.joint_torques(np.zeros(7), np.zeros(7), err, derr, g, grav)
+        np.testing.assert_array_equal(plain, np.clip(grav + pd_c, -TORQUE_LIMIT, TORQUE_LIMIT))
 
 
 # ---------------------------------------------------------------------------------------- workspace
@@ -443,25 +489,32 @@ def test_attractor_step_floats_is_attractor_step(p, pd, goal, dt, kp, vmax, amax
     err=st.lists(st.floats(-0.1, 0.1), min_size=7, max_size=7),
     derr=st.lists(st.floats(-3, 3), min_size=7, max_size=7),
     grav=st.lists(st.floats(-40, 40), min_size=7, max_size=7),
+    ref_speed=st.lists(st.floats(-1.0, 1.0), min_size=7, max_size=7),
+    integral=fractions,
+    law=st.sampled_from(sorted(LAWS)),
+    dt=st.one_of(st.floats(1e-3, 4e-3), st.just(0.2)),  # 0.2: a stall, integrated for INTEGRAL_DT_MAX only
 )
-def test_joint_torques_floats_is_joint_torques(err, derr, grav):
-    g = ctl.Gains()
-    q, qd = READY, np.full(7, 0.2)
-    q_ref, qd_ref = READY + np.array(err), qd + np.array(derr)
-    tau, sat = ctl.joint_torques(q, qd, q_ref, qd_ref, g, grav)
-    got_tau, got_sat = ctl.joint_torques_floats(
-        q.tolist(),
-        qd.tolist(),
-        q_ref.tolist(),
-        qd_ref.tolist(),
-        g.kp.tolist(),
-        g.kd.tolist(),
-        g.limit.tolist(),
-        TORQUE_LIMIT.tolist(),
-        grav,
+def test_joint_torques_floats_is_joint_torques(err, derr, grav, ref_speed, integral, law, dt):
+    """The float law's torques, saturation flags and new integral are the numpy law's (joint_torques, then
+    integral_step), for every combination of the compliant terms."""
+    g = LAWS[law]
+    q, qd_ref = READY, np.array(ref_speed)  # the reference's speed sets the friction feed-forward
+    q_ref, qd = READY + np.array(err), qd_ref - np.array(derr)
+    acc = integral * 1.2 * g.integral_limit  # at times beyond the clamp: the step clamps it
+    tau, sat = ctl.joint_torques(q, qd, q_ref, qd_ref, g, grav, integral=acc)
+    new = ctl.integral_step(acc, q_ref, q, sat, g, dt)
+    got_tau, got_sat, got_new = ctl.joint_torques_floats(
+        q.tolist(), qd.tolist(), q_ref.tolist(), qd_ref.tolist(), grav, g.law_floats(), acc.tolist(), dt
     )
     np.testing.assert_allclose(got_tau, tau, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(got_sat, sat)
+    np.testing.assert_allclose(got_new, new, rtol=0, atol=1e-12)
+    assert isinstance(got_new, list) and all(isinstance(x, float) for x in got_new)
+    kept = np.clip(acc, -g.integral_limit, g.integral_limit)
+    np.testing.assert_array_equal(new[sat], kept[sat])  # saturated: kept as it was (anti-windup), in its clamp
+    free = ~sat
+    want = np.clip(acc + g.ki_used * (q_ref - q) * ctl.integral_dt(dt), -g.integral_limit, g.integral_limit)
+    np.testing.assert_allclose(new[free], want[free], rtol=0, atol=1e-12)
 
 
 @settings(max_examples=100, deadline=None)
@@ -525,9 +578,10 @@ class Twins:
     clock: FakeClock = field(default_factory=FakeClock)
     tol: float = 1e-9
     workspace: Workspace = TABLE_WORKSPACE
+    gains: ctl.Gains | None = None  # default: the model's, every compliant term on
 
     def __post_init__(self) -> None:
-        kw = {"clock": self.clock, "wall_clock": self.clock, "workspace": self.workspace}
+        kw = {"clock": self.clock, "wall_clock": self.clock, "workspace": self.workspace, "gains": self.gains}
         self.ref = ArmController(self.model, dynamics="reference", **kw)  # type: ignore[arg-type]
         self.fast = [ArmController(self.model, **kw)]  # type: ignore[arg-type]
         if self.numpy_law:
@@ -540,6 +594,7 @@ class Twins:
             got = c.update(q, qd, dt, active)
             np.testing.assert_allclose(got, tau, rtol=0, atol=self.tol)
             np.testing.assert_array_equal(c.saturated, self.ref.saturated)
+            np.testing.assert_allclose(c.integral(), self.ref.integral(), rtol=0, atol=self.tol)
             assert (c.mode, c.stale, c.floor_stops) == (self.ref.mode, self.ref.stale, self.ref.floor_stops)
             ref_r, got_r = self.ref.reference(), c.reference()
             assert (ref_r is None) == (got_r is None)
@@ -663,11 +718,28 @@ def count_cases(monkeypatch: pytest.MonkeyPatch) -> dict[str, int]:
     return counts
 
 
+TWIN_GAINS = {
+    "default": None,
+    "plain": ctl.Gains.for_model("wam7w").plain(),
+    "tuned": ctl.Gains.for_model("wam4", friction_scale=[2.0, 0.5, 1.0, 0.0], ki=[2700.0, 2500, 0, 1500], v_eps=0.005),
+}
+
+
 @pytest.mark.parametrize(
-    ("model", "seed", "numpy_law"), [("wam7w", 1, True), ("wam7w", 2, False), ("wam7g", 3, False), ("wam4", 4, True)]
+    ("model", "seed", "numpy_law", "gains"),
+    [
+        ("wam7w", 1, True, "default"),
+        ("wam7w", 2, False, "default"),
+        ("wam7g", 3, False, "default"),
+        ("wam4", 4, True, "default"),
+        ("wam7w", 5, False, "plain"),
+        ("wam4", 6, False, "tuned"),
+    ],
 )
-def test_fast_controller_gives_the_reference_torques(model, seed, numpy_law, count_cases):
-    seen = random_run(Twins(model, numpy_law, workspace=NO_FLOOR), seed)
+def test_fast_controller_gives_the_reference_torques(model, seed, numpy_law, gains, count_cases):
+    """Both laws through every episode, with the compliant terms on (the default), off, and tuned: the same
+    torques, saturation, integral and reference every cycle."""
+    seen = random_run(Twins(model, numpy_law, workspace=NO_FLOOR, gains=TWIN_GAINS[gains]), seed)
     assert count_cases["capped"] > 0 and count_cases["far"] > 0  # every case of the law came up
     for case, n in seen.items():
         assert n > 0, (case, seen)

@@ -13,18 +13,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers.wam_options import wam_option_problems
 
-from wamrt.config import parse_config
 from wamrt.drivers.wam.options import WamOptions
 from wamrt.errors import ConfigError
 
-
-def problems(**options: object) -> list[str]:
-    try:
-        parse_config({"nodes": [{"name": "wam-arm1", "kind": "wam", "options": options}]})
-    except ConfigError as err:
-        return err.problems
-    return []
+problems = wam_option_problems
 
 
 @pytest.mark.parametrize(
@@ -86,7 +80,6 @@ def test_a_wam_node_must_name_one_of_the_rigs_arms_or_bring_its_own_bus(tmp_path
     """The deploy example once defined [[arms]] "left" beside a wam node for "arm1": the driver then opened a
     default bus (127.0.0.1:29536) without a word. `config check` names the mismatch."""
     from wamrt.config import load_config
-    from wamrt.errors import ConfigError
 
     def check(options: str) -> list[str]:
         f = tmp_path / "c.toml"

@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -27,6 +28,8 @@ from wamrt.arm.frames import robot_to_base
 from wamrt.arm.models import Model, dof
 from wamrt.arm.params import (
     CONTROL_SIGNAL_LIMIT,
+    DAMPING,  # the arm model's viscous friction [N·m·s/rad] (MuJoCo damping of the emulated plant)
+    FRICTION,  # ... and its Coulomb friction [N·m] (MuJoCo frictionloss)
     JOINT_LOWER,
     JOINT_UPPER,
     KD,
@@ -60,30 +63,207 @@ def _frozen(values: ArrayLike) -> Array:
 # ---------------------------------------------------------------------------------------------- gains
 
 
+# The compliant terms' constants (docs/wam-model.md §9, control law: feed-forward terms). The defaults
+# below are what Gains takes when nothing else is given; the bounds are what it accepts (a ValueError
+# naming the field otherwise), so a configuration (WamOptions) cannot set an unsafe law either.
+FRICTION_V_EPS = 0.02  # [rad/s] smooth sign of the friction feed-forward, tanh(q̇_ref / v_eps): ≥ 96 % of the
+# Coulomb term at 0.04 rad/s, far below the task line's joint speeds (0.1-0.3 rad/s); it fades over the last
+# few mrad of a stop instead of flipping, and it is exactly 0 with the reference at rest.
+V_EPS_MIN, V_EPS_MAX = 1e-3, 0.5  # [rad/s]: a sharper sign chatters with the reference's rounding, a softer
+# one leaves most of the Coulomb term out at the task's speeds
+FRICTION_SCALE_MAX = 2.0  # beyond twice the model's friction the feed-forward would push the arm, not free it
+KI_RATE = 2.0  # [1/s] default ki = KI_RATE·kp per joint: the integral's zero at 2 rad/s, far below every PD
+# corner (kp/kd ≥ 90 rad/s), removes a steady error with a time constant of about 0.5 s. libbarrett ships
+# ki = (2.5, 5, 2, 0.5, 0.5, 0.5, 0.1), about 1e-3·kp: minutes to act, nothing within a 10 s task (§2.7).
+KI_RATE_MAX = 3.0  # [1/s] ki above KI_RATE_MAX·kp is refused. A PID on inertia I is stable only while
+# ki/kp < kd/I (Routh); the worst case is J1 with the arm stretched out horizontally, I ≈ 2.8 kg·m² with its
+# armature: kd/I ≈ 3.6/s. The default keeps a margin of 1.8 there, 2.5 or more on the task line.
+INTEGRAL_LIMIT = 0.1 * TORQUE_LIMIT  # [N·m] the integral's clamp: (2.5, 4, 1.5, 1.5, 0.5, 0.5, 0.5), 8-10x
+# the model's Coulomb friction, enough for it and a modest model error (an unmodelled 0.3 kg at the tool is
+# ≈ 1.5 N·m at J2), and at most that torque step when the integral is dropped (hold, re-activation)
+INTEGRAL_LIMIT_MAX_FRACTION = 0.25  # a clamp above a quarter of the joint's torque limit is refused
+INTEGRAL_DT_MAX = 0.01  # [s] a late cycle integrates at most this long (the loop's dt after a stall)
+
+
+def _empty() -> Array:
+    return np.zeros(0)  # a per-joint field's "not given": Gains puts its default for n joints there
+
+
 @dataclass(frozen=True)
 class Gains:
-    """Joint PD gains and the PD output clamp (libbarrett joint_position_control, docs/wam-model.md §2.5, §2.7)."""
+    """Every gain and constant of the joint torque law (:func:`joint_torques`), in one record.
+
+    libbarrett's joint PD gains and the PD output clamp (joint_position_control, docs/wam-model.md §2.5,
+    §2.7), and the compliant terms on top of them (docs/wam-model.md §9):
+    the friction feed-forward ``friction_scale·(friction·tanh(q̇_ref/v_eps) + viscous·q̇_ref)`` from the arm
+    model's Coulomb and viscous friction, and the integral of ``ki·(q_ref − q)``, clamped to
+    ``±integral_limit``. ``friction_on`` / ``integral_on`` switch each term off (the plain gravity + PD law
+    when both are off). A per-joint field left empty takes its default for n joints (:data:`KI_RATE`·kp,
+    :data:`INTEGRAL_LIMIT`, wam7w's ``FRICTION`` and ``DAMPING``, a scale of 1; :meth:`for_model` takes the
+    model's own friction); a single number is one for every joint. A value out of bounds is a ValueError
+    naming the field and the joint.
+    """
 
     kp: Array = field(default_factory=lambda: _frozen(KP))  # [N·m/rad]
     kd: Array = field(default_factory=lambda: _frozen(KD))  # [N·m·s/rad]
     limit: Array = field(default_factory=lambda: _frozen(CONTROL_SIGNAL_LIMIT))  # control_signal_limit [N·m]
+    ki: Array = field(default_factory=_empty)  # [N·m/(rad·s)]; empty: KI_RATE·kp
+    integral_limit: Array = field(
+        default_factory=_empty
+    )  # [N·m] the integral torque's clamp; empty: INTEGRAL_LIMIT[:n]
+    friction: Array = field(default_factory=_empty)  # the model's Coulomb friction [N·m]; empty: wam7w's FRICTION[:n]
+    viscous: Array = field(default_factory=_empty)  # ... and its viscous friction [N·m·s/rad]; empty: DAMPING[:n]
+    friction_scale: Array = field(
+        default_factory=_empty
+    )  # per joint, both parts (1 = the model's numbers); empty: all 1
+    v_eps: float = FRICTION_V_EPS  # [rad/s]
+    friction_on: bool = True
+    integral_on: bool = True
+    # what the law uses, derived: the feed-forward's coefficients and ki, zero where a term is off
+    coulomb_ff: Array = field(init=False, repr=False, compare=False)
+    viscous_ff: Array = field(init=False, repr=False, compare=False)
+    ki_used: Array = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("kp", "kd", "limit"):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
         if not self.kp.shape == self.kd.shape == self.limit.shape or self.kp.ndim != 1:
             raise ValueError("kp, kd and limit must be 1-D arrays of one length")
+        n = len(self.kp)
+        if n > len(TORQUE_LIMIT):
+            raise ValueError(f"gains for {n} joints: the WAM has at most {len(TORQUE_LIMIT)}")
+        defaults = {
+            "ki": KI_RATE * self.kp,
+            "integral_limit": INTEGRAL_LIMIT[:n],
+            "friction": FRICTION[:n],
+            "viscous": DAMPING[:n],
+            "friction_scale": np.ones(n),
+        }
+        for name, default in defaults.items():
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.size == 0:
+                value = default
+            elif value.ndim == 0:
+                value = np.full(n, float(value))  # one number for every joint
+            object.__setattr__(self, name, _frozen(value))
+            if value.shape != (n,):
+                raise ValueError(f"{name} must have {n} entries (one per joint), got {value.tolist()}")
+        object.__setattr__(self, "v_eps", float(self.v_eps))
+        problems = _gain_problems(self)
+        if problems:
+            raise ValueError("; ".join(problems))
+        scale = self.friction_scale
+        zero = np.zeros(n)
+        object.__setattr__(self, "coulomb_ff", _frozen(scale * self.friction if self.friction_on else zero))
+        object.__setattr__(self, "viscous_ff", _frozen(scale * self.viscous if self.friction_on else zero))
+        object.__setattr__(self, "ki_used", _frozen(self.ki if self.integral_on else zero))
 
     @property
     def n(self) -> int:
         return len(self.kp)
 
     @classmethod
-    def for_model(cls, model: Model = "wam7w") -> Gains:
-        """wam7w's gains for the first ``dof(model)`` joints (J1-J4 for wam4)."""
+    def for_model(cls, model: Model = "wam7w", **terms: Any) -> Gains:
+        """wam7w's gains for the first ``dof(model)`` joints (J1-J4 for wam4), the friction feed-forward
+        from *model*'s own friction; *terms*: any other field (``ki=…``, ``friction_on=False``, …)."""
         n = dof(model)
         arm = arm_params(model)
-        return cls(kp=arm.kp[:n], kd=arm.kd[:n], limit=arm.control_signal_limit[:n])
+        base: dict[str, Any] = {
+            "kp": arm.kp[:n],
+            "kd": arm.kd[:n],
+            "limit": arm.control_signal_limit[:n],
+            "friction": arm.friction[:n],
+            "viscous": arm.damping[:n],
+        }
+        return cls(**(base | terms))
+
+    def plain(self) -> Gains:
+        """These gains without the compliant terms: gravity + PD alone (today's law, the benchmark's baseline)."""
+        return replace(self, friction_on=False, integral_on=False)
+
+    def law_floats(self, torque_limit: ArrayLike | None = None) -> LawFloats:
+        """The per-joint numbers of :func:`joint_torques_floats` as lists of floats (*torque_limit*: default
+        ``TORQUE_LIMIT[:n]``)."""
+        tl = TORQUE_LIMIT[: self.n] if torque_limit is None else np.broadcast_to(torque_limit, (self.n,))
+        columns = {
+            "kp": self.kp.tolist(),
+            "kd": self.kd.tolist(),
+            "pd_limit": self.limit.tolist(),
+            "torque_limit": np.asarray(tl, dtype=float).tolist(),
+            "coulomb": self.coulomb_ff.tolist(),
+            "viscous": self.viscous_ff.tolist(),
+            "ki": self.ki_used.tolist(),
+            "integral_limit": self.integral_limit.tolist(),
+        }
+        return LawFloats(**columns, v_eps=self.v_eps, joints=tuple(zip(*columns.values(), strict=True)))
+
+
+def _gain_problems(g: Gains) -> list[str]:
+    """What is wrong with *g*'s compliant terms, each naming the field, joint and bound."""
+    problems = []
+    n = g.n
+
+    def check(name: str, values: Array, hi: Array | float, unit: str, bound: str, why: str) -> None:
+        top = np.broadcast_to(hi, (n,))
+        bad = [
+            f"J{j + 1} = {float(values[j]):g}{unit}"
+            for j in range(n)
+            if not (math.isfinite(float(values[j])) and 0.0 <= float(values[j]) <= top[j])
+        ]
+        if bad:
+            most = ", ".join(f"{x:g}" for x in top)
+            problems.append(f"{name} out of bounds at {', '.join(bad)}: each in [0, {bound}], at most ({most}): {why}")
+
+    check(
+        "ki",
+        g.ki,
+        KI_RATE_MAX * g.kp,
+        " N·m/(rad·s)",
+        f"{KI_RATE_MAX:g}/s × kp",
+        "a faster integral rings the joint",
+    )
+    check(
+        "integral_limit",
+        g.integral_limit,
+        INTEGRAL_LIMIT_MAX_FRACTION * TORQUE_LIMIT[:n],
+        " N·m",
+        f"{INTEGRAL_LIMIT_MAX_FRACTION:g} × the torque limit",
+        "the clamp must stay well below the torque limits",
+    )
+    check("friction", g.friction, 0.1 * TORQUE_LIMIT[:n], " N·m", "0.1 × the torque limit", "Coulomb friction")
+    check("viscous", g.viscous, g.kd, " N·m·s/rad", "kd", "viscous friction")
+    check(
+        "friction_scale",
+        g.friction_scale,
+        FRICTION_SCALE_MAX,
+        "",
+        f"{FRICTION_SCALE_MAX:g}",
+        "1 is the model's friction; more than twice it would push the arm",
+    )
+    if not (math.isfinite(g.v_eps) and V_EPS_MIN <= g.v_eps <= V_EPS_MAX):
+        problems.append(
+            f"v_eps = {g.v_eps:g} rad/s: must lie in [{V_EPS_MIN:g}, {V_EPS_MAX:g}] (the friction feed-forward's "
+            "smooth sign: sharper chatters, softer leaves the Coulomb term out)"
+        )
+    return problems
+
+
+@dataclass(frozen=True, slots=True)
+class LawFloats:
+    """:class:`Gains` as lists of floats per joint, for :func:`joint_torques_floats` (the 2 ms loop)."""
+
+    kp: list[float]
+    kd: list[float]
+    pd_limit: list[float]
+    torque_limit: list[float]
+    coulomb: list[float]  # friction feed-forward: Coulomb part (0 where off) [N·m]
+    viscous: list[float]  # ... viscous part [N·m·s/rad]
+    v_eps: float
+    ki: list[float]  # 0 where the integral is off
+    integral_limit: list[float]
+    # the same per joint, (kp, kd, pd_limit, torque_limit, coulomb, viscous, ki, integral_limit): one tuple
+    # unpacked per joint is cheaper in the loop than eight lists indexed
+    joints: tuple[tuple[float, ...], ...]
 
 
 # ------------------------------------------------------------------------------------ velocity filter
@@ -249,6 +429,15 @@ def max_abs_difference(a: Sequence[float], b: Sequence[float]) -> float:
 # ------------------------------------------------------------------------------------------- torques
 
 
+def friction_feedforward(qd_ref: ArrayLike, gains: Gains) -> Array:
+    """The friction feed-forward [N·m] of the reference velocity: ``fc·tanh(q̇_ref/v_eps) + fv·q̇_ref``,
+    fc and fv the model's Coulomb and viscous friction times ``friction_scale`` (0 with ``friction_on``
+    off). The reference's velocity, not the measured one: it is smooth, so the term never chatters with
+    encoder noise, and it is exactly 0 while the reference is at rest."""
+    v = np.asarray(qd_ref, dtype=float)
+    return gains.coulomb_ff * np.tanh(v / gains.v_eps) + gains.viscous_ff * v
+
+
 def joint_torques(
     q: ArrayLike,
     qd: ArrayLike,
@@ -258,21 +447,51 @@ def joint_torques(
     gravity: ArrayLike,
     *,
     torque_limit: ArrayLike | None = None,
+    integral: ArrayLike | None = None,
 ) -> tuple[Array, BoolArray]:
-    """Joint torques [N·m]: gravity (plus any feed-forward) + PD, docs/design.md §5, docs/wam-model.md §2.5, §7.
+    """Joint torques [N·m]: gravity + PD + friction feed-forward + integral, docs/design.md §5,
+    docs/wam-model.md §2.5, §7, §9.
 
-    Only the PD part ``Kp·(q_ref − q) + Kd·(q̇_ref − q̇)`` is clamped to ``gains.limit`` (J2's gravity,
-    ≈ 26 N·m on the task lines, exceeds its 20 N·m PD clamp and must pass); the total is then clamped to
-    *torque_limit* (default ``wam_params.TORQUE_LIMIT``) as a last safety net. Returns ``(tau, saturated)``,
-    saturated True per joint where either clamp acted.
+    ``τ = gravity + clamp(Kp·(q_ref − q) + Kd·(q̇_ref − q̇), ±gains.limit) + τ_f(q̇_ref) + I``, τ_f from
+    :func:`friction_feedforward`, I the *integral* torque so far (default 0; the state :func:`integral_step`
+    advances). Only the PD part is clamped to ``gains.limit`` (J2's gravity, ≈ 26 N·m on the task lines,
+    exceeds its 20 N·m PD clamp and must pass); the total is then clamped to *torque_limit* (default
+    ``wam_params.TORQUE_LIMIT``) as a last safety net, whatever the other terms add. Returns ``(tau,
+    saturated)``, saturated True per joint where either clamp acted.
     """
     q, qd, q_ref, qd_ref, gravity = (np.asarray(v, dtype=float) for v in (q, qd, q_ref, qd_ref, gravity))
     pd = gains.kp * (q_ref - q) + gains.kd * (qd_ref - qd)
     pd_c = np.clip(pd, -gains.limit, gains.limit)
     tl = TORQUE_LIMIT[: gains.n] if torque_limit is None else np.asarray(torque_limit, dtype=float)
-    tau = gravity + pd_c
+    tau = gravity + pd_c + friction_feedforward(qd_ref, gains)
+    if integral is not None:
+        tau = tau + np.asarray(integral, dtype=float)
     tau_c = np.clip(tau, -tl, tl)
     return tau_c, np.asarray((pd_c != pd) | (tau_c != tau))
+
+
+def integral_dt(dt: float) -> float:
+    """The time a cycle of *dt* s integrates: dt up to :data:`INTEGRAL_DT_MAX`, 0 unless dt > 0 (NaN too)."""
+    if not dt > 0.0:
+        return 0.0
+    return dt if dt < INTEGRAL_DT_MAX else INTEGRAL_DT_MAX
+
+
+def integral_step(
+    integral: ArrayLike, q_ref: ArrayLike, q: ArrayLike, saturated: ArrayLike, gains: Gains, dt: float
+) -> Array:
+    """The integral torque [N·m] after a cycle: ``I + ki·(q_ref − q)·dt`` clamped to ``±integral_limit``,
+    with anti-windup by conditional integration: where the cycle's torque was *saturated* (either clamp of
+    :func:`joint_torques`) I is kept as it was (within the clamp, should that have shrunk since). dt counts
+    up to :data:`INTEGRAL_DT_MAX` (a late cycle does not integrate its whole stall, :func:`integral_dt`),
+    and a step that is not a number (a bad sample) is not taken."""
+    lim = gains.integral_limit
+    integral = np.asarray(integral, dtype=float)
+    kept = np.clip(integral, -lim, lim)
+    e = np.asarray(q_ref, dtype=float) - np.asarray(q, dtype=float)
+    stepped = integral + gains.ki_used * e * integral_dt(dt)
+    stepped = np.where(np.isnan(stepped), kept, np.clip(stepped, -lim, lim))
+    return np.where(np.asarray(saturated, dtype=bool), kept, stepped)
 
 
 def joint_torques_floats(
@@ -280,37 +499,50 @@ def joint_torques_floats(
     qd: Sequence[float],
     q_ref: Sequence[float],
     qd_ref: Sequence[float],
-    kp: Sequence[float],
-    kd: Sequence[float],
-    pd_limit: Sequence[float],
-    torque_limit: Sequence[float],
     gravity: Sequence[float],
-) -> tuple[list[float], list[bool]]:
-    """:func:`joint_torques` of one pose in Python floats: gravity + PD, the PD clamped to *pd_limit*
-    (control_signal_limit), the total to *torque_limit*. Returns ``(tau, saturated)``. Every sequence
-    has n = ``len(q)`` entries (not checked, as in :func:`attractor_step_floats`)."""
+    law: LawFloats,
+    integral: Sequence[float],
+    dt: float,
+) -> tuple[list[float], list[bool], list[float]]:
+    """:func:`joint_torques` then :func:`integral_step`, of one pose in Python floats: gravity + PD (the PD
+    clamped to ``law.pd_limit``) + friction feed-forward + *integral*, the total clamped to
+    ``law.torque_limit``; then the integral advanced where the torque was not saturated. Returns ``(tau,
+    saturated, new integral)``. Every sequence has n = ``len(q)`` entries (not checked, as in
+    :func:`attractor_step_floats`)."""
     n = len(q)
     tau_out = [0.0] * n
     saturated = [False] * n
+    integral_out = [0.0] * n
+    joints, v_eps, tanh = law.joints, law.v_eps, math.tanh
+    dt_i = integral_dt(dt)
     for i in range(n):
-        pd = kp[i] * (q_ref[i] - q[i]) + kd[i] * (qd_ref[i] - qd[i])
-        lim = pd_limit[i]
-        clamped = True
-        if pd < -lim:
-            pd = -lim
-        elif pd > lim:
-            pd = lim
+        kp, kd, lim, tl, fc, fv, ki, il = joints[i]
+        e = q_ref[i] - q[i]
+        v = qd_ref[i]
+        pd = kp * e + kd * (v - qd[i])
+        acc = integral[i]
+        if -lim <= pd <= lim:  # the usual case first: neither clamp acts, the integral steps
+            tau = gravity[i] + pd + (fc * tanh(v / v_eps) + fv * v) + acc
+            if -tl <= tau <= tl:
+                tau_out[i] = tau
+                x = acc + ki * e * dt_i
+                if -il <= x <= il:
+                    integral_out[i] = x
+                else:  # clamped (x is a number here: e, and so pd, would not be otherwise)
+                    integral_out[i] = il if x > il else -il
+                continue
         else:
-            clamped = False
-        tau = gravity[i] + pd
-        tl = torque_limit[i]
-        if tau < -tl:
-            tau, clamped = -tl, True
-        elif tau > tl:
-            tau, clamped = tl, True
-        tau_out[i] = tau
-        saturated[i] = clamped
-    return tau_out, saturated
+            if pd > lim:
+                pd = lim
+            elif pd < -lim:
+                pd = -lim  # (NaN stays NaN, as in np.clip: the flag says saturated, the integral is kept)
+            tau = gravity[i] + pd + (fc * tanh(v / v_eps) + fv * v) + acc
+        # saturated (either clamp): the total clamped, the integral kept as it was (anti-windup; within the
+        # clamp, should the gains have changed since)
+        saturated[i] = True
+        tau_out[i] = tl if tau > tl else (-tl if tau < -tl else tau)
+        integral_out[i] = il if acc > il else (-il if acc < -il else acc)
+    return tau_out, saturated, integral_out
 
 
 # ------------------------------------------------------------------------------ Cartesian speed limit

@@ -3,8 +3,11 @@
 Modes: ``hold`` (keep the reference where it is), ``follow`` (the second-order attractor of eq. 1 towards
 the IK of the latest directional point; a stale point means hold), ``move`` (a synchronised trapezoidal
 joint profile, e.g. home). Torques are gravity compensation plus joint PD with libbarrett's gains, the PD
-part clamped to control_signal_limit and the total to the joint torque limits
-(:func:`~wamrt.drivers.wam.control.joint_torques`). While the safety module is not active, the reference
+part clamped to control_signal_limit, plus the compliant terms (a friction feed-forward on the reference's
+velocity and a clamped integral of the position error, docs/wam-model.md §9), the total clamped to the
+joint torque limits (:func:`~wamrt.drivers.wam.control.joint_torques`, the gains all in ``gains``). The
+integral is dropped whenever the reference is put on the arm (inactive cycles, the activation edge) and on
+:meth:`hold`, so no stale integral ever pushes the arm. While the safety module is not active, the reference
 tracks the measured position, so activation holds the arm where it is: at the activation edge every goal,
 move and stream owner is dropped, and targets and moves are taken only while active (:meth:`offer` checks
 the stream: :mod:`~wamrt.drivers.wam.targets`). Every motion obeys the same limits: the soft joint limits,
@@ -139,7 +142,9 @@ class ArmController:
         beyond = getattr(self.dynamics, "beyond", None)  # without it, no bound: every step is checked
         self._levers = None if beyond is None else control.elbow_levers(arm_params(model).dh.tolist(), beyond)
         self._law_for: tuple[control.Gains, tuple[np.ndarray, np.ndarray]] | None = None
-        self._law: tuple[list[float], ...] = ()
+        self._law: tuple[control.LawFloats, list[float], list[float]] | None = None
+        # The integral torque [N·m] (control.integral_step): replaced whole every cycle, zeros on every reset.
+        self._integral: JointVector = [0.0] * len(self.home)
 
     # -- commands (any thread) -------------------------------------------------------------------
     def set_point(self, point: np.ndarray) -> TargetReport:
@@ -193,6 +198,7 @@ class ArmController:
             self.mode = "hold"
             self._profile = None
             self.arbiter.release()
+            self._integral = [0.0] * len(self.home)  # a hold starts without the integral of the motion before it
             if self._ref_d is not None:
                 self._ref_d = np.zeros_like(self._ref_d)
 
@@ -254,13 +260,18 @@ class ArmController:
             kept, kept_d = self._above_floor(prev, step, step_d, self._tool_height_reference)
             ref, ref_d = np.asarray(kept, dtype=float), np.asarray(kept_d, dtype=float)  # the same arrays
             self._ref, self._ref_d = ref, ref_d
-        tau, self.saturated = control.joint_torques(q, qd, ref, ref_d, self.gains, gravity)
+            # With the lock still held: hold() may drop the integral from another thread meanwhile.
+            gains, integral = self.gains, self._integral
+            tau, saturated = control.joint_torques(q, qd, ref, ref_d, gains, gravity, integral=integral)
+            self._integral = control.integral_step(integral, ref, q, saturated, gains, dt)
+        self.saturated = saturated
         return tau
 
     def _follow_arm(self, q: np.ndarray, active: bool) -> bool:
         """Both laws' first step (lock held): note the arm's pose, and put the reference on it while the arm
         is not active or has no reference yet (no windup; activation holds where the arm is). True while
-        inactive: the cycle's torque is then gravity alone."""
+        inactive: the cycle's torque is then gravity alone. Wherever the reference is put on the arm the
+        integral is dropped too: the first active cycle's torque is gravity + the PD of zero error."""
         self.last_q = q
         if active != self._active:  # an edge: what was commanded before it is void; hold where the arm is
             self._active, self._epoch = active, self._epoch + 1
@@ -269,8 +280,10 @@ class ArmController:
             if active:
                 self.activated_at = self._wall()
                 self._ref, self._ref_d = q.copy(), np.zeros_like(q)
+                self._integral = [0.0] * len(q)
         if not active or self._ref is None:
             self._ref, self._ref_d = q.copy(), np.zeros_like(q)
+            self._integral = [0.0] * len(q)
             if not active:
                 self._goal = None
                 self._profile = None
@@ -323,34 +336,32 @@ class ArmController:
         with self._lock:
             if self._follow_arm(q, active):
                 return np.array(gravity)
-            kp, kd, pd_limit, torque_limit, lower, upper = self._law_constants()
+            law, lower, upper = self._law_constants()
             prev = self._ref
             assert prev is not None
             step, step_d = self._next_reference_fast(dt, lower, upper)
             kept, kept_d = self._above_floor(prev, step, step_d, self._tool_height_fast)
             ref, ref_d = _floats(kept), _floats(kept_d)
             self._ref, self._ref_d = ref, ref_d  # lists: see above
-        tau, saturated = control.joint_torques_floats(
-            q.tolist(), qd.tolist(), ref, ref_d, kp, kd, pd_limit, torque_limit, gravity
-        )
+            # With the lock still held: hold() may drop the integral from another thread meanwhile.
+            tau, saturated, self._integral = control.joint_torques_floats(
+                q.tolist(), qd.tolist(), ref, ref_d, gravity, law, _floats(self._integral), dt
+            )
         self._saturated = saturated  # an array only when someone asks (saturated)
         return np.array(tau)
 
-    def _law_constants(self) -> tuple[list[float], ...]:
-        """Gains, clamps and soft limits as lists of floats, rebuilt when ``gains`` or ``limits`` change."""
-        key = self._law_for
-        if key is None or key[0] is not self.gains or key[1] is not self.limits:
+    def _law_constants(self) -> tuple[control.LawFloats, list[float], list[float]]:
+        """Gains, clamps and soft limits as floats, rebuilt when ``gains`` or ``limits`` change."""
+        key, law = self._law_for, self._law
+        if law is None or key is None or key[0] is not self.gains or key[1] is not self.limits:
             g = self.gains
-            self._law = (
-                g.kp.tolist(),
-                g.kd.tolist(),
-                g.limit.tolist(),
-                TORQUE_LIMIT[: g.n].tolist(),
+            law = self._law = (
+                g.law_floats(TORQUE_LIMIT[: g.n]),
                 np.asarray(self.limits[0], dtype=float).tolist(),
                 np.asarray(self.limits[1], dtype=float).tolist(),
             )
             self._law_for = (g, self.limits)
-        return self._law
+        return law
 
     def _next_reference_fast(
         self, dt: float, lower: list[float], upper: list[float]
@@ -484,6 +495,11 @@ class ArmController:
     def reference(self) -> np.ndarray | None:
         with self._lock:
             return None if self._ref is None else np.array(self._ref, dtype=float)
+
+    def integral(self) -> np.ndarray:
+        """The integral torque [N·m] the next cycle adds (zeros after any reset: hold, activation, inactive)."""
+        with self._lock:
+            return np.array(self._integral, dtype=float)
 
 
 def _floats(values: JointVector) -> list[float]:

@@ -123,7 +123,7 @@ class WamNode(Node[WamOptions]):
         assert self.pb is not None
         self.phase = "starting"
         info = await asyncio.to_thread(start_up, self.pb, StartupConfig(options=o), self._report)
-        self.controller = ArmController(info.model, target_timeout=o.target_timeout_s)
+        self.controller = ArmController(info.model, gains=o.gains(info.model), target_timeout=o.target_timeout_s)
         self.loop = ControlLoop(
             self.pb,
             info,

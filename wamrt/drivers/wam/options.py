@@ -2,7 +2,8 @@
 
 :class:`StartupOptions` are the start-up parameters the configuration sets; the start-up sequence
 (:class:`~wamrt.drivers.wam.startup.StartupConfig`) takes them as they are, and :class:`WamOptions` is
-them plus the node's own.
+them plus the node's own, among them the control law's compliant terms: :meth:`WamOptions.gains` makes
+the controller's :class:`~wamrt.drivers.wam.control.Gains` of them, where their defaults and bounds live.
 """
 
 from __future__ import annotations
@@ -13,7 +14,19 @@ from typing import Annotated, Any
 import msgspec
 from msgspec import Meta
 
+from wamrt.arm.models import Model
 from wamrt.arm.params import CARTESIAN_VMAX, DEFAULT_IPNM, SAFETY_TL2, SAFETY_VL2_MPS
+from wamrt.drivers.wam.control import FRICTION_V_EPS, Gains
+
+# The options' names for the Gains fields they set (an error from Gains is reported under the option's name).
+GAIN_OPTIONS = {
+    "ki": "ki",
+    "integral_limit": "integral_limit_nm",
+    "friction_scale": "friction_scale",
+    "v_eps": "friction_v_eps",
+    "friction_on": "friction_feedforward",
+    "integral_on": "integral",
+}
 
 
 class StartupOptions(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
@@ -68,11 +81,50 @@ class WamOptions(StartupOptions, kw_only=True, forbid_unknown_fields=True):
     max_period_s: Annotated[float, Meta(ge=0.002, le=0.004)] = 0.004
     retry_min_s: Annotated[float, Meta(gt=0, le=60)] = 0.5  # back-off between start-up tries while the arm does not
     retry_max_s: Annotated[float, Meta(gt=0, le=600)] = 5.0  # answer (not powered, link lost): doubling up to this
+    # The control law's compliant terms on top of gravity + PD (docs/wam-model.md §9): each on by default,
+    # each with a switch. Per-joint values are lists of 4 (wam4) or 7 entries, or one number for every joint;
+    # their defaults and bounds are those of control.Gains (refused beyond them).
+    friction_feedforward: bool = True  # τ_f = scale·(Coulomb·tanh(q̇_ref/v_eps) + viscous·q̇_ref), the model's
+    friction_scale: float | list[float] = 1.0  # 1 = the arm model's friction (params.FRICTION, DAMPING); 0..2
+    friction_v_eps: float = FRICTION_V_EPS  # [rad/s] the smooth sign's width, 0.001..0.5
+    integral: bool = True  # the integral of the joint position error, with anti-windup
+    ki: float | list[float] | None = None  # [N·m/(rad·s)]; None: 2/s × kp; at most 3/s × kp
+    integral_limit_nm: float | list[float] | None = None  # the integral's clamp; None: 0.1 × the torque limits
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if not math.isfinite(self.target_timeout_s):  # NaN passes the bounds' comparisons
             raise ValueError(f"target_timeout_s = {self.target_timeout_s}: must be a finite number of seconds")
+        lengths = {len(v) for v in (self.friction_scale, self.ki, self.integral_limit_nm) if isinstance(v, list)}
+        if not lengths <= {4, 7} or len(lengths) > 1:
+            raise ValueError(
+                "friction_scale, ki, integral_limit_nm: per-joint lists must all have 4 (wam4) or all 7 entries, "
+                f"got lengths {sorted(lengths)}"
+            )
+        self.gains("wam4" if lengths == {4} else "wam7w")  # the bounds, checked where they are kept
+
+    def gains(self, model: Model) -> Gains:
+        """The controller's gains for *model* with these options' compliant terms; a ValueError naming the
+        option where one is out of bounds or a per-joint list does not have the model's joints."""
+        terms: dict[str, Any] = {
+            "friction_scale": self.friction_scale,
+            "v_eps": self.friction_v_eps,
+            "friction_on": self.friction_feedforward,
+            "integral_on": self.integral,
+        }
+        if self.ki is not None:
+            terms["ki"] = self.ki
+        if self.integral_limit_nm is not None:
+            terms["integral_limit"] = self.integral_limit_nm
+        try:
+            return Gains.for_model(model, **terms)
+        except ValueError as err:
+            text = str(err)
+            for field, option in GAIN_OPTIONS.items():
+                if field != option:
+                    for tail in (" out of bounds", " =", " must"):
+                        text = text.replace(f"{field}{tail}", f"{option}{tail}")
+            raise ValueError(f"control law ({model}): {text}") from None
 
     def cross_check(self, arms: list[str]) -> list[str]:
         """Problems only the whole config shows (paths relative to the node's options): the arm must be one
