@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import sys
 import time
 import warnings
 from pathlib import Path
@@ -21,6 +20,7 @@ import numpy as np
 
 from wamrt.errors import WamrtError
 from wamrt.files import atomic_write_bytes, atomic_write_json
+from wamrt.progress import Progress
 from wamrt.task import task as task_by_name
 
 from . import experiment_plots as plots
@@ -32,23 +32,6 @@ if TYPE_CHECKING:
     from wamrt.task import Task
 
 TABLE1_TRIALS = (5, 10, 15, 20)
-
-
-class Progress:
-    """A one-line progress bar on stderr (only where stderr is a terminal; a log line per step otherwise)."""
-
-    def __init__(self, total: int, what: str) -> None:
-        self.total, self.what, self.done, self.t0 = total, what, 0, time.monotonic()
-        self.tty = sys.stderr.isatty()
-
-    def step(self, note: str = "") -> None:
-        self.done += 1
-        frac = self.done / max(self.total, 1)
-        bar = "#" * round(30 * frac)
-        line = f"{self.what} [{bar:<30}] {self.done}/{self.total} {time.monotonic() - self.t0:6.1f} s {note}"
-        print(("\r" + line) if self.tty else line, end="" if self.tty else "\n", file=sys.stderr, flush=True)
-        if self.tty and self.done == self.total:
-            print(file=sys.stderr)
 
 
 def _tasks(which: str) -> list[str]:
@@ -88,7 +71,7 @@ def table1(args: argparse.Namespace) -> dict[str, Any]:
         for v in chosen:
             for name in tasks:
                 tables.append(hgl_reward_table(name, TABLE1_TRIALS, args.sims, args.seed, v, pool or 1))
-                bar.step(f"{v.name} {name}")
+                bar.step(note=f"{v.name} {name}")
     rows = [{"variant": t["variant"], "task": t["task"], **r} for t in tables for r in t["rows"]]
     print(
         f"\nTable 1 (HGL reward after N trials of a novice synthetic user, {args.sims} users; the paper's one user: "
@@ -129,7 +112,7 @@ def _success_table(args: argparse.Namespace, which: int) -> dict[str, Any]:
                 tables.append(
                     al_success_table(name, rollouts, args.sims, args.updates, args.seed, variant=v, workers=pool or 1)
                 )
-                bar.step(f"{v.name} {name}")
+                bar.step(note=f"{v.name} {name}")
     rows = []
     print(f"\nTable 2 (AL success % over {args.sims} simulations after {args.updates} updates, per variant)")
     for name in _tasks(args.task):
@@ -176,7 +159,7 @@ def _table3(args: argparse.Namespace) -> dict[str, Any]:
                 for k in ks:
                     doc = hgal_success_table(name, trials, args.sims, args.updates, k, args.seed, v, pool or 1)
                     tables.append(doc)
-                    bar.step(f"{v.name} {name} K={k}")
+                    bar.step(note=f"{v.name} {name} K={k}")
     print(
         f"\nTable 3 (HGAL success % over {args.sims} simulations: N = HGL rollouts, a novice synthetic user's first "
         f"N trials, then AL {args.updates} updates x K rollouts; the paper: K = 20, 100 updates)"
@@ -272,7 +255,7 @@ def fig10(args: argparse.Namespace) -> dict[str, Any]:
                     res = al(task, cfg, np.random.default_rng([args.seed, 12, n]), users, mean, cov)
                     hgal_curves[n] = res.curve.mean(axis=0).tolist()
             panels[name] = {"al": al_curves, "hgal": hgal_curves, "hgl": hgl_levels}
-            bar.step(f"{v.name} {name}")
+            bar.step(note=f"{v.name} {name}")
         plots.fig10(panels, args.out / f"fig10_{v.name}.png", f"Fig. 10 ({v.name} variant): learning curves")
         curves[v.name] = panels
     rows = [

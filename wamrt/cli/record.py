@@ -11,6 +11,7 @@ import time
 from typing import TYPE_CHECKING, Any
 
 from wamrt.errors import WamrtError
+from wamrt.progress import Progress
 
 from .common import float_range, non_negative_int, positive_float, skill
 
@@ -103,7 +104,9 @@ def cmd_hands(args: argparse.Namespace) -> int:
                 raise WamrtError(f"{args.file}: no depth node")
             tracker = HandTracker(reader.camera(node), source=f"oni:{args.file}")
             rows: list[dict[str, Any]] = []
+            bar = Progress(node.frame_count, f"tracking {args.file}", "frames")
             for f in reader.frames(node):
+                bar.step()
                 r = tracker.update(f.array(), f.timestamp_us * 1e-6)
                 j = r.frame.joints
                 row: dict[str, Any] = {
@@ -151,10 +154,13 @@ def cmd_render(args: argparse.Namespace) -> int:
     camera = DepthCamera()
     renderer = BodyRenderer(camera, seed=args.seed)
     n = 0
+    bar = Progress(math.floor(args.seconds * 30.0 + 1e-9) + 1, f"rendering {args.out}", "frames")
     with OniWriter(args.out, camera, fps=30) as writer:
         for tick in simulate(user, fps=30.0, t_end=args.seconds):
             writer.write_depth(renderer.render(tick.frame), round(tick.t * 1e6))
             n += 1
+            bar.step()
+    bar.done()
     print(f"rendered {n} frames of a {user.skill.name} user ({args.task} task, seed {args.seed}) to {args.out}")
     return 0
 
