@@ -41,6 +41,24 @@ def test_samples_list_show_export(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert json.loads(json_path.read_text())[0]["arms"]["arm1"]["cut"] == 30
 
 
+def test_samples_show_plot_draws_the_record(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from PIL import Image
+
+    rid = stored(tmp_path)
+    png = tmp_path / "plots" / "sample.png"
+    png.parent.mkdir()
+    assert main(["samples", "show", rid, "--store", str(tmp_path), "--plot", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert f"wrote {png}" in out and "I_cut 30, I_con 40" in out  # the plot and the summary
+    with Image.open(png) as im:
+        assert im.format == "PNG" and im.width > 300 and im.height > 200
+        colours = im.convert("RGB").getcolors(maxcolors=1 << 20) or []
+    assert len(colours) > 20  # a drawing, not a blank page
+    assert main(["samples", "show", rid, "--store", str(tmp_path), "--plot", str(png.parent)]) == 2  # a directory
+    err = capsys.readouterr().err
+    assert err.startswith("wamrt: error: ") and len(err.strip().splitlines()) == 1
+
+
 def test_samples_show_of_an_unknown_id_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["samples", "show", "sample-nope", "--store", str(tmp_path)]) == 2
     assert "no trajectory 'sample-nope'" in capsys.readouterr().err

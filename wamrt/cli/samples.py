@@ -55,6 +55,15 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 def cmd_show(args: argparse.Namespace) -> int:
     rec = _store(args).load(args.id)
+    if args.plot:
+        from wamrt.rig.plots import record_view
+        from wamrt.task import task as task_by_name
+
+        try:
+            task = task_by_name(rec.task)
+        except KeyError:
+            raise WamrtError(f"{rec.id}: unknown task {rec.task!r}, no scene to draw it in") from None
+        print(f"wrote {record_view(rec, Path(args.plot), task)}")
     if args.json:
         print(msgspec.json.format(msgspec.json.encode(rec), indent=2).decode())
         return 0
@@ -108,6 +117,7 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     common(show)
     show.add_argument("id")
     show.add_argument("--json", action="store_true", help="the whole record")
+    show.add_argument("--plot", metavar="FILE.png", help="also draw it over the bottles (top view) into this PNG")
     show.set_defaults(func=cmd_show)
     ex = ssub.add_parser("export", help="write trajectories to a JSON or CSV file")
     common(ex)
