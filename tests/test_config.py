@@ -133,3 +133,48 @@ def test_constraints_name_the_field() -> None:
         "$.zenoh.lease_ms: expected int >= 100, got 5",
         "$.nodes[0].stop_timeout_s: expected float > 0.0, got 0",
     ]
+
+
+@pytest.mark.parametrize(
+    ("data", "says"),
+    [
+        ({"zenoh": {"listen": ["127.0.0.1:7447"]}}, "$.zenoh.listen[0]: '127.0.0.1:7447': not a zenoh endpoint"),
+        ({"zenoh": {"connect": ["tcp/127.0.0.1"]}}, "tcp endpoint without a port"),
+        ({"zenoh": {"listen": ["tcp/127.0.0.1:70000"]}}, "port 70000 is out of range"),
+        ({"zenoh": {"listen": ["tcp/:7447"]}}, "no host before the port"),
+        (
+            {"zenoh": {"listen": ["tcp/127.0.0.1:7447"], "connect": ["tcp/127.0.0.1:7447"]}},
+            "the daemon would connect to itself",
+        ),
+        ({"zenoh": {"connect": ["tcp/127.0.0.1:7447", "tcp/127.0.0.1:7447"]}}, "is listed twice"),
+        (
+            {
+                "arms": [
+                    {"name": "left", "can": {"options": {"port": 29536}}},
+                    {"name": "right", "can": {"options": {"port": 29536}}},
+                ]
+            },
+            "$.arms[1].can: arm 'right' is on the same bus as arm 'left' (socketcand 127.0.0.1:29536/can0)",
+        ),
+    ],
+)
+def test_config_check_cross_checks_the_endpoints(data: dict, says: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        parse_config(data)
+    assert any(says in p for p in err.value.problems), err.value.problems
+
+
+def test_distinct_endpoints_and_buses_pass() -> None:
+    parse_config(
+        {
+            "zenoh": {
+                "listen": ["tcp/127.0.0.1:7447", "unixsock-stream//run/wamrt.sock"],
+                "connect": ["tcp/[::1]:7448"],
+            },
+            "arms": [
+                {"name": "left", "can": {"options": {"port": 29536}}},
+                {"name": "right", "can": {"options": {"port": 29537}}},
+                {"name": "third", "can": {"interface": "socketcan", "channel": "can1"}},
+            ],
+        }
+    )

@@ -164,6 +164,66 @@ def semantic_errors(cfg: Config, *, import_plugins: bool = False) -> list[str]:
         seen_nodes.add(node.name)
         errors.extend(node_errors(node, cfg, where, import_plugins=import_plugins))
     errors.extend(_config_file_errors(cfg.zenoh.config_file))
+    errors.extend(endpoint_errors(cfg))
+    return errors
+
+
+ENDPOINT = re.compile(r"^(?P<proto>[a-z][a-z0-9-]*)/(?P<addr>[^#?]+?)(?P<rest>[#?].*)?$")
+PORT = re.compile(r":(?P<port>[0-9]+)$")
+PORTED = {"tcp", "udp", "tls", "quic", "ws"}
+
+
+def endpoint_error(endpoint: str) -> str | None:
+    """Why *endpoint* is not a zenoh locator ``proto/host:port`` (None if it is one); unix sockets have a path."""
+    m = ENDPOINT.match(endpoint)
+    if m is None:
+        return "not a zenoh endpoint (expected PROTOCOL/HOST:PORT, e.g. tcp/127.0.0.1:7447)"
+    if m["proto"] not in PORTED:
+        return None  # unixsock-stream/PATH, serial/..., vsock/...: zenoh checks those itself
+    port = PORT.search(m["addr"])
+    if port is None:
+        return f"{m['proto']} endpoint without a port (expected {m['proto']}/HOST:PORT)"
+    if not 0 < int(port["port"]) < 65536:
+        return f"port {port['port']} is out of range (1-65535)"
+    if not m["addr"][: port.start()]:
+        return "no host before the port"
+    return None
+
+
+def endpoint_errors(cfg: Config) -> list[str]:
+    """Cross-checks of the endpoints: zenoh's are locators, none listed twice, none both listened on and
+    connected to (a daemon talking to itself); no two arms on one CAN bus (one socketcand host:port, one
+    channel of one interface)."""
+    errors: list[str] = []
+    z = cfg.zenoh
+    listen = [] if isinstance(z.listen, UnsetType) else z.listen
+    connect = [] if isinstance(z.connect, UnsetType) else z.connect
+    for name, eps in (("listen", listen), ("connect", connect)):
+        seen: set[str] = set()
+        for i, ep in enumerate(eps):
+            if (why := endpoint_error(ep)) is not None:
+                errors.append(f"$.zenoh.{name}[{i}]: {ep!r}: {why}")
+            if ep in seen:
+                errors.append(f"$.zenoh.{name}[{i}]: {ep!r} is listed twice")
+            seen.add(ep)
+    for i, ep in enumerate(connect):
+        if ep in listen:
+            errors.append(f"$.zenoh.connect[{i}]: {ep!r} is also a listen endpoint: the daemon would connect to itself")
+    buses: dict[tuple[str, str], str] = {}
+    for i, arm in enumerate(cfg.arms):
+        opts = arm.can.options
+        where = (
+            f"{opts.get('host', '127.0.0.1')}:{opts.get('port', '?')}/{arm.can.channel}"
+            if arm.can.interface == "socketcand"
+            else arm.can.channel
+        )
+        bus = (arm.can.interface, where)
+        if bus in buses:
+            errors.append(
+                f"$.arms[{i}].can: arm {arm.name!r} is on the same bus as arm {buses[bus]!r} "
+                f"({arm.can.interface} {where}): each arm needs its own CAN bus"
+            )
+        buses.setdefault(bus, arm.name)
     return errors
 
 
