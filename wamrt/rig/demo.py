@@ -26,6 +26,7 @@ from pathlib import Path
 from wamrt.config import Config, NodeConfig, RuntimeConfig
 from wamrt.files import atomic_write_json
 from wamrt.messages import LearnMethod
+from wamrt.progress import Progress
 from wamrt.session import free_loopback_port
 from wamrt.task import TaskName, task
 from wamrt.trajectories.store import TrajectoryStore
@@ -111,6 +112,8 @@ async def demo_rig(
         notify = stack.enter_context(launch.NotifyListener())  # one socket: the children start one by one
         endpoints: list[str] = []
         pids: dict[str, int] = {}
+        steps = 2 * len(arms) + (skeleton == "oni") + 1 + 2 * len(arms)  # processes, the host, start-up, activation
+        bar = Progress(steps, "demo start-up", every_s=0.0)
         for i, arm in enumerate(arms):
             suffix = "" if len(arms) == 1 else f"-{arm}"
             emu_ep, can_port = f"tcp/127.0.0.1:{free_loopback_port()}", free_loopback_port()
@@ -132,6 +135,7 @@ async def demo_rig(
             emu = stack.enter_context(
                 launch.spawn(emulate, name=f"wamrt emulate ({arm})", notify=notify, log=out / f"emulator{suffix}.log")
             )
+            bar.step(note=f"emulated {arm} ready")
             drv_cfg = driver_config(RIG, {arm: can_port}, connect=[emu_ep], period_s=PERIOD_S)
             drv_file = write_toml(drv_cfg, tmpdir / f"driver-{arm}.toml")
             drv = stack.enter_context(
@@ -142,6 +146,7 @@ async def demo_rig(
                     log=out / f"driver{suffix}.log",
                 )
             )
+            bar.step(note=f"driver of {arm} ready")
             endpoints += [emu_ep, endpoint(drv_cfg)]
             pids |= {f"emulator{suffix}": emu.pid, f"driver{suffix}": drv.pid}
         host_port = free_loopback_port()
@@ -163,14 +168,18 @@ async def demo_rig(
             )
             endpoints.append(endpoint(skel_cfg))
             pids["skeleton"] = skel.pid
+            bar.step(note="skeleton daemon ready")
         cfg = host_config(endpoints, out / "state", skeleton, out, seed, task_name, listen_port=host_port)
         # Ctrl-C / SIGTERM cancel the demo itself: every context on the way out stops its part, down to the
         # child processes.
         async with launch.hosted(cfg, session="the demo's monitor session", cancel_on_signals=True) as host:
             operator = Operator(host.bus, RIG, arms, run_timeout_s=RUN_TIMEOUT_S)
+            bar.step(note="host nodes up")
             for arm in arms:
                 await operator.wait_started(arm)
+                bar.step(note=f"{arm} started up")
                 await operator.activate(arm)
+                bar.step(note=f"{arm} active")
             yield operator, pids | {"demo": os.getpid()}
 
 
