@@ -124,7 +124,7 @@ def test_unknown_names_list_the_built_ins() -> None:
         parse_config(data)
     problems = info.value.problems
     assert problems[0].startswith("$.nodes[0].kind: unknown node kind 'kinect' (built-in: emulator, intervention,")
-    assert problems[1].startswith("$.nodes[1].backend: unknown skeleton source 'kinect' (built-in: jsonl, oni,")
+    assert problems[1].startswith("$.nodes[1].backend: unknown skeleton source 'kinect' (built-in: jsonl, mcap, oni,")
     assert problems[2].startswith("$.nodes[2].backend: unknown emulator plant 'bullet' (built-in: kinematic, mujoco;")
     assert problems[3] == "$.nodes[3].options.source.skil: unknown field (did you mean `skill`?)"
     assert len(problems) == 4

@@ -85,6 +85,7 @@ BUILTIN_SKELETON_SOURCES: dict[str, Builtin] = {
     ),
     "oni": Builtin("wamrt.drivers.skeleton.sources.oni:OniSource", "wamrt.drivers.skeleton.options:OniOptions"),
     "jsonl": Builtin("wamrt.drivers.skeleton.sources.jsonl:JsonlSource", "wamrt.drivers.skeleton.options:JsonlOptions"),
+    "mcap": Builtin("wamrt.drivers.skeleton.sources.mcap_bag:McapSource", "wamrt.drivers.skeleton.options:McapOptions"),
     "rendered": Builtin(
         "wamrt.backends.user.rendered_source:RenderedSource", "wamrt.backends.user.options:RenderedOptions"
     ),

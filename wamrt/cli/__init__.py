@@ -22,7 +22,7 @@ from typing import Any
 from wamrt import __version__
 from wamrt.errors import ConfigError, WamrtError
 
-from . import bench, daemon, demo, emulator, experiment, monitor, oni, operate, samples
+from . import bag, bench, daemon, demo, emulator, experiment, monitor, oni, operate, samples, view
 from . import record as skeleton
 from .common import EXIT_ERROR, Parser
 
@@ -32,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"wamrt {__version__}")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logs and tracebacks")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for group in (daemon, monitor, operate, bench, emulator, demo, experiment, oni, samples, skeleton):
+    for group in (daemon, monitor, bag, view, operate, bench, emulator, demo, experiment, oni, samples, skeleton):
         group.add_parsers(sub)
     _every_command(sub)
     return p

@@ -1,4 +1,4 @@
-"""``wamrt emulate`` (emulated arms on socketcand), ``wamrt pendant``, ``wamrt sim pass``."""
+"""``wamrt emulate`` (emulated arms on socketcand), ``wamrt pendant``, ``wamrt sim pass`` and ``sim export-mjcf``."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import asyncio
 import os
 
 from wamrt import keys
+from wamrt.arm.models import MODELS
 from wamrt.config import ArmConfig, Config
 from wamrt.errors import WamrtError
 from wamrt.plugins import PLANTS
@@ -145,6 +146,38 @@ def cmd_sim_pass(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sim_export_mjcf(args: argparse.Namespace) -> int:
+    """The emulator's MuJoCo scene as MJCF (``python -m mujoco.viewer --mjcf OUT.xml`` opens it), written atomically."""
+    from pathlib import Path
+
+    from wamrt.backends.emulator.mujoco_model import build, dual_arm_scene, single_arm_scene
+    from wamrt.files import atomic_write_bytes
+
+    if args.scene_arm and not args.dual:
+        raise WamrtError("--scene-arm is one arm of the dual-arm scene: add --dual")
+    if args.dual and args.model != "wam7w":
+        raise WamrtError("the dual-arm scene has two wam7w arms")
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise WamrtError(f"{out} exists (--force replaces it)")
+    bottles = not args.no_bottles
+    scene = (
+        dual_arm_scene(args.timestep, bottles, only=f"arm{args.scene_arm}" if args.scene_arm else None)
+        if args.dual
+        else single_arm_scene(args.timestep, bottles, args.model)
+    )
+    spec = build(scene)
+    spec.compile()  # what the emulator compiles: an invalid scene fails here, not in the viewer
+    atomic_write_bytes(out, spec.to_xml().encode("utf-8"))
+    what = ", ".join(a.name for a in scene.arms) + (
+        f"; bottles {', '.join(b.name for b in scene.bottles)}" if scene.bottles else ""
+    )
+    print(
+        f"{out}: {'dual' if args.dual else 'single'}-arm scene ({what}); view it: python -m mujoco.viewer --mjcf {out}"
+    )
+    return 0
+
+
 def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     emulate = sub.add_parser("emulate", help="run emulated arms (pucks + safety module) on socketcand")
     emulate.add_argument("--config", metavar="FILE", help="config file: rig, zenoh, [[arms]]")
@@ -219,3 +252,17 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     spass.add_argument("--fps", type=float_range(0.0, 1000.0, lo_open=True), default=10.0)
     spass.add_argument("--plot", metavar="PNG", help="write a top view of tool path and bottles")
     spass.set_defaults(func=cmd_sim_pass)
+
+    export = ssub.add_parser("export-mjcf", help="write the emulator's MuJoCo scene (arms, table, bottles) as MJCF")
+    export.add_argument("out", metavar="OUT.xml", help="the MJCF file to write")
+    export.add_argument("--dual", action="store_true", help="the dual-arm scene (default: the single-arm one)")
+    export.add_argument(
+        "--scene-arm", type=int_range(1, 2), metavar="N", help="with --dual: arm N alone, with its bottles"
+    )
+    export.add_argument("--model", choices=list(MODELS), default="wam7w", help="the arm's model (single-arm scene)")
+    export.add_argument("--no-bottles", action="store_true", help="the table and the arms only")
+    export.add_argument(
+        "--timestep", type=float_range(0.0, 0.01, lo_open=True), default=1e-3, help="the physics step [s]"
+    )
+    export.add_argument("--force", action="store_true", help="replace OUT.xml if it exists")
+    export.set_defaults(func=cmd_sim_export_mjcf)

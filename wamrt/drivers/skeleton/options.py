@@ -30,3 +30,11 @@ class JsonlOptions(msgspec.Struct, forbid_unknown_fields=True):
     file: str
     loop: bool = False
     speed: Annotated[float, Meta(ge=0.01, le=100)] = 1.0  # playback speed: 0.01 (slower) .. 100 (faster)
+
+
+class McapOptions(msgspec.Struct, forbid_unknown_fields=True):
+    """The ``mcap`` source: the skeleton frames and gestures of a ``wamrt bag record`` file (docs/recording.md)."""
+
+    file: str
+    loop: bool = False
+    speed: Annotated[float, Meta(ge=0.01, le=100)] = 1.0  # playback speed: 0.01 (slower) .. 100 (faster)
