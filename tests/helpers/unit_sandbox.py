@@ -3,8 +3,9 @@ it, for tests/test_unit_sandbox.py. ``$WAMRT_TEST_SANDBOX`` (JSON, made by that 
 
 - ``syscalls``: the names SystemCallFilter= allows; a seccomp filter lets only them through and kills the
   process (SIGSYS) on any other, as systemd does without SystemCallErrorNumber=;
-- ``mdwe``: MemoryDenyWriteExecute=: no mapping both writable and executable, no mprotect to executable
-  (systemd answers EPERM; here the process is killed, which is stricter and easier to see);
+- ``mdwe``: MemoryDenyWriteExecute=: no mapping both writable and executable, no mprotect to executable;
+  such a call fails with EPERM, as under systemd (the learners see that and run without numba,
+  wamrt/learning/jit.py);
 - ``rlimits``: LimitRTPRIO=, LimitMEMLOCK= (``-1``: infinity);
 - ``no_capabilities``: CapabilityBoundingSet= (empty): the bounding set is emptied, so after ``execve`` this
   root process has no capabilities, like the unit's non-root user (SCHED_FIFO only within RLIMIT_RTPRIO).
@@ -31,6 +32,7 @@ CLONE_NEWNS = 0x00020000
 MS_NOSUID, MS_NODEV, MS_NOEXEC, MS_REC, MS_PRIVATE = 0x2, 0x4, 0x8, 0x4000, 0x40000
 PR_CAPBSET_DROP, PR_SET_NO_NEW_PRIVS = 24, 38
 SCMP_ACT_KILL_PROCESS, SCMP_ACT_ALLOW = 0x80000000, 0x7FFF0000
+SCMP_ACT_ERRNO_EPERM = 0x00050000 | errno.EPERM
 SCMP_CMP_MASKED_EQ = 7
 PROT_WRITE, PROT_EXEC, SHM_EXEC = 0x2, 0x4, 0o100000
 CAP_IPC_LOCK, CAP_SYS_NICE = 14, 23
@@ -98,22 +100,26 @@ def seccomp(names: list[str], mdwe: bool) -> None:
     sc.seccomp_load.argtypes = [ctypes.c_void_p]
     ctx = sc.seccomp_init(SCMP_ACT_KILL_PROCESS)
 
-    def allow(nr: int, *conditions: tuple[int, int]) -> None:
-        cmps = (ArgCmp * max(1, len(conditions)))(*[ArgCmp(a, SCMP_CMP_MASKED_EQ, m, 0) for a, m in conditions])
-        _check(sc.seccomp_rule_add_array(ctx, SCMP_ACT_ALLOW, nr, len(conditions), cmps), f"allowing {nr}")
+    def rule(action: int, nr: int, *conditions: tuple[int, int, int]) -> None:
+        cmps = (ArgCmp * max(1, len(conditions)))(*[ArgCmp(a, SCMP_CMP_MASKED_EQ, m, v) for a, m, v in conditions])
+        _check(sc.seccomp_rule_add_array(ctx, action, nr, len(conditions), cmps), f"a rule for {nr}")
 
-    # MemoryDenyWriteExecute=: these are allowed only without the forbidden bits (argument & mask == 0).
-    guarded = {"mmap": [(2, PROT_WRITE), (2, PROT_EXEC)], "mprotect": [(2, PROT_EXEC)]}
-    guarded |= {"pkey_mprotect": [(2, PROT_EXEC)], "shmat": [(2, SHM_EXEC)]}
+    # MemoryDenyWriteExecute=: allowed without the forbidden bits (argument & mask == 0), refused with EPERM
+    # with them, as systemd does (its filter answers EPERM there; only SystemCallFilter= kills).
+    guarded = {"mmap": [PROT_WRITE, PROT_EXEC], "mprotect": [PROT_EXEC]}
+    guarded |= {"pkey_mprotect": [PROT_EXEC], "shmat": [SHM_EXEC]}
     for name in sorted(set(names)):
         nr = sc.seccomp_syscall_resolve_name(name.encode())
         if nr < 0:  # not a system call on this architecture
             continue
         if mdwe and name in guarded:
-            for condition in guarded[name]:  # each rule alone: allowed if any one holds
-                allow(nr, condition)
+            bits = guarded[name]
+            for bit in bits:  # each rule alone: allowed if any one forbidden bit is clear
+                rule(SCMP_ACT_ALLOW, nr, (2, bit, 0))
+            every = sum(bits)
+            rule(SCMP_ACT_ERRNO_EPERM, nr, (2, every, every))  # all of them set: EPERM
         else:
-            allow(nr)
+            rule(SCMP_ACT_ALLOW, nr)
     _check(sc.seccomp_load(ctx), "loading the seccomp filter")
 
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.interpolate import CubicSpline
 
-from wamrt.learning.alignment import align, identity_params, normalise, normalise_paper, paper_affine, warp
+from wamrt.learning.alignment import align, identity_params, normalise, normalise_paper, paper_affine, splines, warp
 
 
 def curve(t: np.ndarray) -> np.ndarray:
@@ -17,11 +18,12 @@ def known_warp(t: np.ndarray) -> np.ndarray:
     return t + 0.08 * np.sin(2 * np.pi * t)  # monotone: v' = 1 + 0.16π cos(2πt) > 0
 
 
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
 @pytest.mark.parametrize("precondition", [True, False])
-def test_recovers_a_known_synthetic_warp(precondition):
+def test_recovers_a_known_synthetic_warp(precondition, engine):
     ref = curve(np.linspace(0, 1, 100))
     sample = curve(known_warp(np.linspace(0, 1, 80)))  # another length, the same path at another pace
-    res = align([ref, sample], 0, precondition=precondition, max_iter=300 if precondition else 1500)
+    res = align([ref, sample], 0, precondition=precondition, max_iter=300 if precondition else 1500, engine=engine)
     fine = np.linspace(0, 1, 20001)
     inverse = np.interp(res.times, known_warp(fine), fine)  # sample(τ(t)) = ref(t) ⇔ τ = v⁻¹
     assert res.aligned.shape == (2, 100, 2)
@@ -107,3 +109,32 @@ def test_align_with_eq6_as_written_recovers_a_warp_of_a_rescaled_curve():
     np.testing.assert_allclose(res.aligned[1, :, 0].max(), other[:, 0].max(), atol=0.01)  # in the curve's units
     with pytest.raises(ValueError, match="normalisation"):
         align([ref, other], 0, normalisation="unknown")  # type: ignore[arg-type]
+
+
+def test_splines_are_scipys_not_a_knot_splines():
+    rng = np.random.default_rng(4)
+    curves = [rng.normal(size=(n, 3)).cumsum(axis=0) for n in (2, 3, 4, 5, 37, 150)]
+    spl = splines(curves)
+    t = np.linspace(0, 1, 1001)
+    for k, c in enumerate(curves):
+        expected = CubicSpline(np.linspace(0, 1, len(c)), c, axis=0)(t)
+        np.testing.assert_allclose(spl(t[None], np.array([k]))[0], expected, atol=1e-12)
+
+
+def test_compiled_and_numpy_descents_agree():
+    rng = np.random.default_rng(2)
+    ref = curve(np.linspace(0, 1, 90))
+    samples = [
+        curve(known_warp(np.linspace(0, 1, n)) ** p) + rng.normal(0, 0.002, (n, 2)) for n, p in ((70, 1.0), (120, 1.2))
+    ]
+    for normalisation in ("isotropic", "paper"):
+        a = align([ref, *samples], 0, 60, normalisation=normalisation, engine="numba")
+        b = align([ref, *samples], 0, 60, normalisation=normalisation, engine="numpy")
+        np.testing.assert_allclose(a.cost_before, b.cost_before, rtol=1e-12)  # the same cost
+        assert a.iterations == b.iterations
+        # the same rule: the same minimum to rounding (the descents may part where a step is a near tie)
+        np.testing.assert_allclose(a.cost_after, b.cost_after, rtol=1e-3, atol=1e-9)
+        np.testing.assert_allclose(a.warps, b.warps, atol=2e-3)
+    stopped = align([ref, *samples], 0, 60, gtol=1e-1, engine="numba")  # a loose stationarity stop ends early
+    assert stopped.iterations < 300 and np.all(stopped.cost_after < stopped.cost_before[0] + 1)
+    assert align([ref, *samples], 0, 60, gtol=1e-1, engine="numpy").iterations == stopped.iterations

@@ -17,7 +17,10 @@ from wamrt.learning.experiments import (
     familiarity_curve,
     hgal_rollouts_table,
     hgal_success_table,
+    paper_tables_plans,
+    run_plans,
     synthetic_samples,
+    user_samples,
 )
 from wamrt.learning.variants import PAPER, WAMRT
 from wamrt.task import DUAL, SINGLE
@@ -75,10 +78,11 @@ def test_table3_sweeps_hgl_rollouts_with_al_fixed(monkeypatch: pytest.MonkeyPatc
     assert [r["trials"] for r in doc["rows"]] == [1, 3]  # one row per N = HGL rollouts
     assert all(r["rollouts"] == 4 for r in doc["rows"]) and doc["updates"] == 3  # AL the same in every row
     assert al_calls == [(4, 3, 2), (4, 3, 2)]
-    assert sorted(n for n, _, _ in calls) == [1, 1, 3, 3]  # per N, one novice user per simulation
+    # one novice user per simulation, drawn once for the largest N: the N = 1 sample is the first of the N = 3
+    # ones (the same users at every N; HGL is still run per N)
+    assert [n for n, _, _ in calls] == [3, 3]
     assert all(f == familiarity_curve(n) for n, f, _ in calls)  # Table 1's novice, from the first trial
-    first_draws = {n: [d for m, _, d in calls if m == n] for n in (1, 3)}
-    assert first_draws[1] == first_draws[3]  # the same users at every N (the N = 1 sample is their first trial)
+    assert calls[0][2] != calls[1][2]
     assert doc["variant"] == "paper" and doc["variant_settings"]["floor"] == 0.0
     assert doc["paper"] == {1: 98.8} and doc["rows"][0]["paper"] == 98.8 and doc["rows"][1]["paper"] is None
     for r in doc["rows"]:
@@ -99,3 +103,32 @@ def test_table3_same_users_in_both_variants(monkeypatch: pytest.MonkeyPatch):
     assert seen[:2] == seen[2:] and seen[0] != seen[1]
     assert (a["variant"], b["variant"]) == ("paper", "wamrt")
     assert (a["config"]["floor"], b["config"]["floor"]) == (0.0, 0.01)
+
+
+def _numbers(doc):
+    keys = ("success", "reward", "reward_best", "hgl_success", "hgl_reward")
+    return [tuple(r.get(k) for k in keys) for r in doc["rows"]]
+
+
+def test_fixed_shares_give_the_same_numbers_for_any_number_of_workers(monkeypatch: pytest.MonkeyPatch):
+    monkeypatch.setattr(experiments, "SHARE", 2)  # 5 simulations: shares of 2, 2 and 1 (built in this process)
+    assert experiments._shares(5) == [(0, 2), (2, 4), (4, 5)]
+    plans = {w: paper_tables_plans(PAPER, 5, ("single",), 3, 2, (4, 9), (1, 2)) for w in (1, 2)}
+    assert [len(p.jobs) for p in plans[1]] == [6, 3]  # Table 2: 2 rows x 3 shares; Table 3: 3 shares
+    seeds = [j["seed"] for j in plans[1][0].jobs]
+    assert len({(tuple(s.entropy), s.spawn_key) for s in seeds}) == len(seeds)  # each share its own SeedSequence child
+    one, two = run_plans(plans[1], 1), run_plans(plans[2], 2)
+    assert [_numbers(d) for d in one] == [_numbers(d) for d in two]
+    assert all(r["shares"] == 3 for d in one for r in d["rows"])
+    # the public tables run the same plans
+    t2 = al_success_table("single", (4, 9), sims=5, updates=2, seed=3, variant=PAPER, workers=2)
+    assert _numbers(t2) == _numbers(one[0])
+
+
+def test_table3_users_are_prefixes_of_one_run():
+    # Table 3 draws each user once for the largest N and takes the first N trials: the same as drawing N
+    seed = np.random.SeedSequence([0, 34, 1]).spawn(1)[0]
+    five = user_samples(SINGLE, 5, np.random.default_rng(seed), familiarity_curve(5))
+    two = user_samples(SINGLE, 2, np.random.default_rng(seed), familiarity_curve(2))
+    for a, b in zip(five[:2], two, strict=True):
+        np.testing.assert_array_equal(a.points, b.points)

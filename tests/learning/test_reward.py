@@ -124,3 +124,49 @@ def test_alpha_is_a_task_parameter():
     d, b = 1.0, 1.0
     assert b / (b + ALPHA * d) == pytest.approx(0.909, abs=1e-3)
     assert b / (b + 0.25 * d) == pytest.approx(0.8) and 0.2 * d == pytest.approx(0.2 * b)
+
+
+def _adversarial_paths(dtype) -> np.ndarray:
+    """Single-arm paths (M, N, 2) that sit on the bottle test's edges: vertices within a few ulps of the
+    clearance either side, segments tangent to it, crossings between far vertices, zero-length segments."""
+    c, r = SINGLE.arms[0].bottle_xy[0], SINGLE.clearance
+    ulp = float(np.finfo(dtype).eps)
+    out = []
+    y = np.linspace(0.4, -0.4, 60)
+    for k in range(-8, 9):  # a straight pass at distance r·(1 + k·ulp): tangent within rounding
+        out.append(np.column_stack([np.full_like(y, c[0] + r * (1 + k * ulp)), y]))
+    for k in range(-8, 9):  # a vertex exactly beside the bottle at distance r·(1 + k·ulp), the rest far away
+        p = np.column_stack([np.full_like(y, c[0] + 0.3), y])
+        p[30] = c + [r * (1 + k * ulp), 0.0]
+        out.append(p)
+    normal = np.array([1.0, 1.0]) / np.sqrt(2.0)
+    for k in range(-8, 9):  # two far vertices whose segment passes at r·(1 + k·ulp) (diagonal, no vertex near)
+        p = np.column_stack([np.full_like(y, c[0] + 0.3), y])
+        offset = r * (1 + k * ulp) * normal  # the segment runs along (1, −1), at that distance from c
+        p[29], p[30] = c + offset + [-0.2, 0.2], c + offset + [0.2, -0.2]
+        out.append(p)
+    for k in (-2, 0, 2):  # repeated points (zero-length segments) at the edge and inside
+        p = np.column_stack([np.full_like(y, c[0] + r * (1 + k * ulp)), y])
+        p[25:35] = p[30]
+        out.append(p)
+    p = np.column_stack([np.full_like(y, c[0]), y])  # straight through: vertex hits
+    out.append(p)
+    out.append(np.repeat(c[None] + [r, 0.0], 60, axis=0))  # a path that never moves, on the clearance
+    return np.stack(out).astype(dtype)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_fast_kernel_matches_reference_on_adversarial_paths(dtype):
+    paths = _adversarial_paths(dtype)
+    bottles = SINGLE.arms[0].bottle_xy
+    coords = np.ascontiguousarray(paths.transpose(2, 1, 0))
+    length, hits = terms_time_major(coords, bottles, SINGLE.clearance)
+    ref = bottles_knocked(paths.astype(float), bottles, SINGLE.clearance)
+    np.testing.assert_array_equal(hits, ref)
+    assert 0 < ref.sum() < len(paths)  # both outcomes among the near ties
+    np.testing.assert_allclose(length, path_length(paths.astype(float)), rtol=1e-5 if dtype == np.float32 else 1e-12)
+    # relative coordinates (as evaluate_params passes them): the same decision on the shifted vertices
+    shift = bottles[0]
+    rel = (paths.astype(float) - shift).astype(dtype)
+    _, hits_rel = terms_time_major(np.ascontiguousarray(rel.transpose(2, 1, 0)), bottles - shift, SINGLE.clearance)
+    np.testing.assert_array_equal(hits_rel, bottles_knocked(rel.astype(float), bottles - shift, SINGLE.clearance))

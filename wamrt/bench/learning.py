@@ -1,239 +1,232 @@
-"""``wamrt bench learning``: rollout evaluations per second, and the wall time of the paper's Tables 2 and 3.
+"""``wamrt bench learning``: rollout evaluations per second, the wall time of the paper's Tables 2 and 3, and the
+batched AL against the plain loop.
 
-1. Rollout evaluations per second: single-arm DMP parameter vectors → 100-point rollouts by the linear map →
-   eq. 5 rewards (path length + segment-exact bottle test), float32, in one process and in ``workers``
-   processes at once. Target: >= 1,000,000 /s on 2 cores.
-2. Table 2 (AL success over ``sims`` simulations after ``updates`` REPS updates, for every rollouts-per-update
-   count of the paper) and Table 3 (HGAL, from synthetic users' corrections) for both tasks, batched across
-   simulations, rows spread over ``workers`` processes. Target: <= 3 minutes for all four.
-3. The same AL math as a plain per-simulation loop (:func:`wamrt.learning.al.al_reference`) on a subset of rows;
-   its time per simulation is interpolated piecewise linearly in K per task and summed over the full tables (one
-   process), and compared with the batched rows measured in one process each.
+1. Rollout evaluations per second: DMP parameter vectors (float32, around the straight line) → 100-point
+   rollouts by the linear map → eq. 5 rewards (path length + segment-exact bottle test), by
+   :func:`wamrt.learning.batch.evaluate_params`, for the single- and the dual-arm task, in one process and in
+   ``workers`` processes at once (the sum of their rates). Target: >= 3,000,000 /s with 2 workers (single arm).
+2. Tables 2 and 3 in the paper's design (Table 2: K = 5 … 1000 rollouts × 100 updates; Table 3: N = 1, 5, 10, 15,
+   20 HGL trials, then AL 20 rollouts × 100 updates), both tasks, ``sims`` simulations (``--count``), on
+   ``workers`` processes, per variant: every job of the four tables in one pool map, costliest first
+   (:func:`wamrt.learning.experiments.run_plans`). Target: <= 40 s per variant with 2 workers.
+3. The batched AL (:func:`wamrt.learning.al.al`, S simulations at once) against S runs of the plain loop
+   (:func:`wamrt.learning.al.al_reference`), the same settings, one process, processor time.
+
+Every figure is the median of ``repeats`` runs (the tables: of ``table_repeats``); the JSON carries every run and
+the host record (CPU, cores, load before and after).
 """
 
 from __future__ import annotations
 
 import os
+import statistics
 import time
 from concurrent.futures import Executor
-from dataclasses import replace
 from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
 
-from wamrt.learning.al import PAPER_LIKE, ALConfig, al_reference
+from wamrt.learning.al import al, al_reference
 from wamrt.learning.batch import evaluate_params, initial_mean, task_model
-from wamrt.learning.experiments import PAPER_ROLLOUTS, al_success_table, hgal_rollouts_table, worker_pool
-from wamrt.task import DUAL, SINGLE, task
+from wamrt.learning.experiments import (
+    PAPER_ROLLOUTS,
+    PAPER_TRIALS,
+    paper_tables_plans,
+    run_plans,
+    warm_up,
+    worker_pool,
+)
+from wamrt.learning.variants import variant
+from wamrt.task import task
 
 from .common import host_line, host_record, version_of, write_json
 
-EVAL_TARGET = 1_000_000  # rollout evaluations per second on 2 cores
-TABLES_TARGET_S = 180.0
+EVAL_TARGET = 3_000_000  # rollout evaluations per second with 2 workers, single-arm task
+TABLES_TARGET_S = 40.0  # Tables 2 + 3, both tasks, 100 simulations, 2 workers, one variant
+TASKS = ("single", "dual")
 
 
-def _eval_columns(n: int, seed: int = 0) -> np.ndarray:
-    model = task_model(SINGLE)
+def _eval_columns(task_name: str, n: int, seed: int = 0) -> np.ndarray:
+    model = task_model(task(task_name))
     rng = np.random.default_rng(seed)
     mean = initial_mean(model)
     return (mean[:, None] + 0.05 * rng.standard_normal((model.dim, n))).astype(np.float32)
 
 
-def _eval_rate(n: int = 100_000, seconds: float = 2.0) -> dict[str, float]:
-    """Evaluations per second on batches of *n* columns, repeated for about *seconds*, in this process."""
-    model = task_model(SINGLE)
-    theta = _eval_columns(n)
-    evaluate_params(model, theta[:, :1000])
-    count, t0, c0 = 0, time.perf_counter(), time.process_time()
-    while (elapsed := time.perf_counter() - t0) < seconds:
-        evaluate_params(model, theta)
-        count += n
-    cpu = max(time.process_time() - c0, 1e-9)
-    return {"evaluations": count, "seconds": elapsed, "rate": count / elapsed, "per_cpu_s": count / cpu}
+def _eval_rate(job: tuple[str, int, float, int]) -> list[float]:
+    """Evaluations per second of *repeats* timed runs of about *seconds* each, on batches of *n* columns."""
+    task_name, n, seconds, repeats = job
+    warm_up()
+    model = task_model(task(task_name))
+    theta = _eval_columns(task_name, n)
+    evaluate_params(model, theta[:, : min(n, 1000)])
+    rates = []
+    for _ in range(repeats):
+        count, t0 = 0, time.perf_counter()
+        while count == 0 or time.perf_counter() - t0 < seconds:
+            evaluate_params(model, theta)
+            count += n
+        rates.append(count / (time.perf_counter() - t0))
+    return rates
 
 
-def _eval_parallel(pool: Executor, workers: int, n: int, seconds: float) -> float:
-    """Sum of the rates of *workers* processes evaluating at the same time (each for about *seconds*)."""
-    list(pool.map(_eval_rate, [1000] * workers, [0.0] * workers))  # spawn and warm every worker
-    return sum(d["rate"] for d in pool.map(_eval_rate, [n] * workers, [seconds] * workers))
+def _eval_parallel(pool: Executor, workers: int, job: tuple[str, int, float, int]) -> list[float]:
+    """Per repeat, the sum of the rates of *workers* processes evaluating at the same time."""
+    list(pool.map(_eval_rate, [(job[0], 1000, 0.0, 1)] * workers))  # every worker started and warm
+    per_worker = list(pool.map(_eval_rate, [job] * workers))
+    return [float(sum(r)) for r in zip(*per_worker, strict=True)]
 
 
-def _cpu(tables: list[dict[str, Any]]) -> float:
-    """Processor seconds the tables' rows (and HGL runs) used, whatever else ran on the machine."""
-    return sum(r["cpu_seconds"] for t in tables for r in t["rows"]) + sum(t.get("hgl_cpu_seconds", 0.0) for t in tables)
-
-
-def _naive_row(job: tuple[str, ALConfig, int, int, int, int]) -> float:
-    """Processor seconds per simulation of the plain loop for one (task, K) row (runs in a worker)."""
-    task_name, config, k, sims, updates, seed = job
-    cfg = replace(config, rollouts=k, updates=updates)
+def _al_ratio(task_name: str, sims: int, rollouts: int, updates: int, seed: int) -> dict[str, float]:
+    """Processor seconds of S simulations batched (:func:`al`) and as S plain loops (:func:`al_reference`)."""
+    t = task(task_name)
+    config = variant("wamrt").al_config(rollouts, updates)
+    al(t, config, seed, 1)  # warm
+    c0 = time.process_time()
+    al(t, config, seed, sims)
+    batched = time.process_time() - c0
     c0 = time.process_time()
     for s in range(sims):
-        al_reference(task(task_name), cfg, np.random.default_rng([seed, k, s]))
-    return (time.process_time() - c0) / sims
+        al_reference(t, config, np.random.default_rng([seed, s]))
+    plain = time.process_time() - c0
+    return {"sims": sims, "rollouts": rollouts, "updates": updates, "batched_s": batched, "plain_s": plain,
+            "speedup": plain / max(batched, 1e-12)}  # fmt: skip
 
 
-def _per_sim(measured: dict[int, float], k: int) -> float:
-    """Seconds per simulation at *k* rollouts: piecewise linear between the measured counts (and beyond the last
-    two, their line), so the extrapolation stays positive and follows the measurements."""
-    ks = np.array(sorted(measured), dtype=float)
-    ts = np.array([measured[int(x)] for x in ks])
-    if len(ks) == 1:
-        return float(ts[0] * k / ks[0])
-    if k > ks[-1]:
-        return float(ts[-1] + (k - ks[-1]) * (ts[-1] - ts[-2]) / (ks[-1] - ks[-2]))
-    return float(np.interp(k, ks, ts))
-
-
-def _print_table(doc: dict[str, Any]) -> None:
-    rows = doc["rows"]
-    paper = doc.get("paper") or {}
-    head = f"  Table {doc['table']} {doc['method']:<4} {doc['task']:<6}"
-    print(head + " N:       " + " ".join(f"{r['rollouts']:>5}" for r in rows) + f"   ({doc['seconds']:.1f} s)")
-    print(" " * len(head) + " success: " + " ".join(f"{r['success']:>5.0f}" for r in rows))
-    if paper and doc["method"] == "AL":
-        print(" " * len(head) + " paper:   " + " ".join(f"{paper.get(r['rollouts'], '-'):>5}" for r in rows))
-    print(" " * len(head) + " reward:  " + " ".join(f"{r['reward']:>5.3f}"[-6:] for r in rows))
-    if "hgl_success" in doc:
-        print(
-            " " * len(head) + f" HGL alone ({doc['trials']} trials): success {doc['hgl_success']:.0f} %,"
-            f" reward {doc['hgl_reward']:.4f}"
-        )
+def _print_tables(docs: list[dict[str, Any]]) -> None:
+    for doc in docs:
+        rows = doc["rows"]
+        key = "rollouts" if doc["table"] == 2 else "trials"
+        head = f"    Table {doc['table']} {doc['task']:<6} {'K' if key == 'rollouts' else 'N'}:"
+        print(head + " ".join(f"{r[key]:>5}" for r in rows))
+        print(" " * (len(head) - 8) + "success:" + " ".join(f"{r['success']:>5.0f}" for r in rows))
+        if doc["table"] == 3:
+            print(" " * (len(head) - 8) + "HGL    :" + " ".join(f"{r['hgl_success']:>5.0f}" for r in rows))
 
 
 def run(
     out: str = "bench/results/learning.json",
     sims: int = 100,
-    updates: int = 100,
-    rollouts: tuple[int, ...] = PAPER_ROLLOUTS,
     workers: int = 2,
     seed: int = 0,
-    trials: int = 5,
-    paper_like: bool = True,
-    naive_sims: int = 2,
-    naive_rollouts: tuple[int, ...] = (5, 100, 1000),
-    eval_columns: int = 100_000,
-    eval_seconds: float = 2.0,
+    variants: tuple[str, ...] = ("paper", "wamrt"),
+    updates: int = 100,
+    rollouts: tuple[int, ...] = PAPER_ROLLOUTS,
+    trials: tuple[int, ...] = PAPER_TRIALS,
+    eval_columns: int = 16384,
+    eval_seconds: float = 1.0,
+    repeats: int = 5,
+    table_repeats: int = 1,
+    ratio_sims: int = 4,
+    ratio_rollouts: int = 20,
+    ratio_updates: int = 20,
 ) -> dict[str, Any]:
     """Run the learning benchmark, print its figures, write JSON to *out*; returns the document."""
-    config = ALConfig()
     load_before = os.getloadavg()
-    print(f"wamrt bench learning: {sims} simulations x {updates} updates, N = {list(rollouts)}, {workers} worker(s)")
-    one = _eval_rate(eval_columns, eval_seconds)
+    print(
+        f"wamrt bench learning: {sims} simulations, {workers} worker(s), variants {', '.join(variants)}"
+        f" (load average {load_before[0]:.2f} before)",
+        flush=True,
+    )
+    warm_up()
+    rates: dict[str, dict[str, Any]] = {}
+    tables: dict[str, Any] = {}
     with worker_pool(workers) as pool:
-        many = _eval_parallel(pool, workers, eval_columns, eval_seconds) if pool else one["rate"]
+        for name in TASKS:
+            job = (name, eval_columns, eval_seconds, repeats)
+            one = _eval_rate(job)
+            many = _eval_parallel(pool, workers, job) if pool is not None else one
+            rates[name] = {
+                "one_process": one,
+                "workers": many,
+                "one_process_median": statistics.median(one),
+                "workers_median": statistics.median(many),
+                "scaling": statistics.median(many) / statistics.median(one),
+            }
+            print(
+                f"  rollout evaluations, {name:<6}: {rates[name]['one_process_median'] / 1e6:.2f} M/s in one process,"
+                f" {rates[name]['workers_median'] / 1e6:.2f} M/s in {workers} (x{rates[name]['scaling']:.2f};"
+                f" medians of {repeats})",
+                flush=True,
+            )
+        for v in variants:
+            walls, docs = [], []
+            for _ in range(table_repeats):
+                plans = paper_tables_plans(variant(v), sims, TASKS, seed, updates, rollouts, trials)
+                t0 = time.perf_counter()
+                docs = run_plans(plans, pool or 1)
+                walls.append(time.perf_counter() - t0)
+            cpu = sum(r["cpu_seconds"] for d in docs for r in d["rows"]) + sum(
+                d.get("hgl_cpu_seconds", 0.0) for d in docs
+            )
+            tables[v] = {"wall_s": walls, "wall_median_s": statistics.median(walls), "cpu_s": cpu, "docs": docs}
+            print(
+                f"  Tables 2 + 3, both tasks, {sims} simulations, variant {v}: {statistics.median(walls):.1f} s wall"
+                f" on {workers} worker(s) ({cpu:.1f} processor-s in the jobs; median of {table_repeats})",
+                flush=True,
+            )
+            _print_tables(docs)
+    ratios = {name: _al_ratio(name, ratio_sims, ratio_rollouts, ratio_updates, seed) for name in TASKS}
+    for name, r in ratios.items():
         print(
-            f"  rollout evaluations (single arm, 100 points, linear map + eq. 5): {one['rate'] / 1e6:.2f} M/s in"
-            f" one process ({one['per_cpu_s'] / 1e6:.2f} M per processor-s), {many / 1e6:.2f} M/s in {workers}"
-            f" (load average {load_before[0]:.1f} before)"
+            f"  batched AL vs the plain loop, {name:<6}: {r['sims']} simulations x {r['updates']} updates x"
+            f" {r['rollouts']} rollouts: {r['batched_s']:.2f} s against {r['plain_s']:.2f} s (x{r['speedup']:.1f})"
         )
-        run_on = pool or 1
-        t0 = time.perf_counter()
-        tables = [al_success_table(t, rollouts, sims, updates, seed, config, run_on) for t in (SINGLE, DUAL)]
-        tables += [
-            hgal_rollouts_table(t, rollouts, sims, updates, seed, trials, config, workers=run_on)
-            for t in (SINGLE, DUAL)
-        ]
-        tables_wall = time.perf_counter() - t0
-        tables_cpu = _cpu(tables)
-        for table in tables:
-            _print_table(table)
-        print(
-            f"  Tables 2 + 3, both tasks: {tables_wall:.1f} s wall ({workers} worker(s)),"
-            f" {tables_cpu:.1f} processor-s (= {tables_cpu / workers:.0f} s on {workers} free cores)"
-        )
-        paper_tables, paper_wall = [], None
-        if paper_like:
-            t0 = time.perf_counter()
-            paper_tables = [
-                al_success_table(t, rollouts, sims, updates, seed, PAPER_LIKE, run_on) for t in (SINGLE, DUAL)
-            ]
-            paper_wall = time.perf_counter() - t0
-            print("  with the paper-like settings (sigma0 0.02, epsilon 1, no floor, plain ML):")
-            for table in paper_tables:
-                _print_table(table)
-        # the plain loop on a subset of rows, in the same kind of worker, processor time
-        jobs = [(t.name, config, k, naive_sims, updates, seed) for t in (SINGLE, DUAL) for k in naive_rollouts]
-        got = list(pool.map(_naive_row, jobs)) if pool else [_naive_row(j) for j in jobs]
-    naive, batched_cpu_s, naive_total_s = {}, 0.0, 0.0
-    row_ratio = {}
-    for t in (SINGLE, DUAL):
-        per_sim = {j[2]: g for j, g in zip(jobs, got, strict=True) if j[0] == t.name}
-        naive[t.name] = {"per_sim_cpu_s": per_sim}
-        for table in tables:
-            if table["task"] != t.name:
-                continue
-            for r in table["rows"]:
-                naive_total_s += sims * _per_sim(per_sim, r["rollouts"])
-                batched_cpu_s += r["cpu_seconds"]
-                if r["rollouts"] in per_sim and table["method"] == "AL":
-                    row_ratio[f"{t.name}/{r['rollouts']}"] = per_sim[r["rollouts"]] * sims / r["cpu_seconds"]
-            if "hgl_cpu_seconds" in table:  # HGL itself is the same code in both
-                naive_total_s += table["hgl_cpu_seconds"]
-                batched_cpu_s += table["hgl_cpu_seconds"]
-    ratio_wall = naive_total_s / tables_wall
-    ratio_cpu = naive_total_s / batched_cpu_s
-    print(
-        f"  plain per-simulation loop ({naive_sims} sims per row, N = {list(naive_rollouts)}):"
-        f" per-row speed-up in processor time " + ", ".join(f"{k} {v:.1f}x" for k, v in row_ratio.items())
-    )
-    print(
-        f"  plain loop extrapolated to Tables 2 + 3: {naive_total_s:.0f} processor-s; batched {batched_cpu_s:.0f}"
-        f" processor-s ({ratio_cpu:.1f}x); batched wall {tables_wall:.0f} s ({ratio_wall:.1f}x)"
-    )
+    load_after = os.getloadavg()
+    single_many = rates["single"]["workers_median"]
     doc: dict[str, Any] = {
         "benchmark": "learning",
         "timestamp": datetime.now(UTC).isoformat(timespec="seconds"),
-        "host": host_record(scipy=version_of("scipy"), load_average_before_after=[load_before[0], os.getloadavg()[0]]),
+        "host": host_record(
+            scipy=version_of("scipy"),
+            numba=version_of("numba"),
+            load_average_before_after=[load_before[0], load_after[0]],
+        ),
         "params": {
             "sims": sims,
-            "updates": updates,
-            "rollouts": list(rollouts),
             "workers": workers,
             "seed": seed,
-            "trials": trials,
-            "naive_sims": naive_sims,
-            "naive_rollouts": list(naive_rollouts),
+            "variants": list(variants),
+            "updates": updates,
+            "rollouts": list(rollouts),
+            "trials": list(trials),
+            "eval_columns": eval_columns,
+            "eval_seconds": eval_seconds,
+            "repeats": repeats,
+            "table_repeats": table_repeats,
         },
-        "rollout_evaluations_per_s": {
-            "one_process": one["rate"],
-            "one_process_per_cpu_s": one["per_cpu_s"],
-            "workers": many,
-        },
-        "tables": tables,
-        "tables_wall_s": tables_wall,
-        "tables_cpu_s": tables_cpu,
-        "paper_like_tables": paper_tables,
-        "paper_like_wall_s": paper_wall,
-        "naive": {
-            "per_task": naive,
-            "extrapolated_total_s": naive_total_s,
-            "batched_worker_s": batched_cpu_s,
-            "ratio_to_batched_cpu": ratio_cpu,
-            "ratio_to_batched_wall": ratio_wall,
-            "measured_row_ratio": row_ratio,
-        },
+        "rollout_evaluations_per_s": rates,
+        "tables": {v: {k: t[k] for k in ("wall_s", "wall_median_s", "cpu_s")} for v, t in tables.items()},
+        "table_docs": {v: t["docs"] for v, t in tables.items()},
+        "al_vs_plain_loop": ratios,
         "targets": {
             "rollout_evaluations_per_s_at_least": EVAL_TARGET,
             "tables_wall_s_at_most": TABLES_TARGET_S,
-            "rollout_evaluations_met": many >= EVAL_TARGET,
-            "tables_met": tables_wall <= TABLES_TARGET_S,
-            "tables_met_on_free_cores": tables_cpu / max(workers, 1) <= TABLES_TARGET_S,  # processor-s / workers
+            "rollout_evaluations_met": single_many >= EVAL_TARGET,
+            "tables_met": {v: t["wall_median_s"] <= TABLES_TARGET_S for v, t in tables.items()},
         },
     }
     t = doc["targets"]
     print(
-        f"  targets: >= 1 M evaluations/s {'met' if t['rollout_evaluations_met'] else 'MISSED'};"
-        f" Tables 2 + 3 <= 3 min {'met' if t['tables_met'] else 'MISSED'}"
+        f"  targets: >= {EVAL_TARGET / 1e6:.0f} M evaluations/s with {workers} workers"
+        f" {'met' if t['rollout_evaluations_met'] else 'MISSED'} ({single_many / 1e6:.2f} M/s);"
+        + "".join(
+            f" Tables 2 + 3 ({v}) <= {TABLES_TARGET_S:.0f} s {'met' if ok else 'MISSED'};"
+            for v, ok in t["tables_met"].items()
+        )
+        + f" load average {load_after[0]:.2f} after"
     )
     print(f"wrote {write_json(doc, out)}")
     return doc
 
 
 def main(count: int | None = None, out: str = "bench/results/learning.json", **kwargs: Any) -> int:
-    """Entry point in the shape of the other benchmarks (``count`` is not used: the tables fix the workload)."""
-    kwargs.pop("seconds", None)
+    """Entry point in the shape of the other benchmarks: ``count`` is the simulations per table row (default 100),
+    ``seconds`` the duration of each timed evaluation run."""
+    if "seconds" in kwargs:
+        kwargs["eval_seconds"] = kwargs.pop("seconds")
     print(host_line(), flush=True)
-    doc = run(out=out, **kwargs)
-    return 0 if all(doc["targets"][k] for k in ("rollout_evaluations_met", "tables_met")) else 1
+    doc = run(out=out, sims=count or 100, **kwargs)
+    met = doc["targets"]
+    return 0 if met["rollout_evaluations_met"] and all(met["tables_met"].values()) else 1

@@ -6,10 +6,10 @@ scores them with eq. 5, weights them with REPS (eq. 3) and refits the Gaussian b
 from the straight line with Σ0 = σ0²·I; HGAL starts from the HGL result with Σ0 the REPS-weighted covariance
 of the user's time-aligned samples in parameter space (:func:`hgal_init`, docs/learning.md §6).
 
-:func:`al` runs S independent simulations at once, in blocks of simulations (arrays (n, D, K): one batched
-Cholesky, one rollout matmul per coordinate and chunk, one vectorised η solve, one batched weighted ML per
-block); :func:`al_reference` is the same math as a plain loop over one simulation (float64, scalar brentq,
-the readable reward functions), for checks and timing.
+:func:`al` runs S independent simulations at once, in blocks of simulations (arrays (n, K, D), one rollout per
+row: one batched Cholesky and product θ = μ + ε·Lᵀ, one call of the compiled rollout-and-reward kernel, one
+vectorised η solve, one batched weighted ML per block); :func:`al_reference` is the same math as a plain loop
+over one simulation (float64, scalar brentq, the readable reward functions), for checks and timing.
 """
 
 from __future__ import annotations
@@ -24,7 +24,16 @@ from wamrt.sample import Sample
 from wamrt.task import Task
 
 from . import reps
-from .batch import TaskModel, evaluate_params, initial_mean, params_of, standard_normal, task_model, trajectories
+from .batch import (
+    TaskModel,
+    evaluate_params,
+    evaluate_rows,
+    initial_mean,
+    params_of,
+    standard_normal,
+    task_model,
+    trajectories,
+)
 from .dmp import DMP
 from .hgl import HGLOptions, HGLResult, hgl, merge
 from .reward import evaluate
@@ -121,13 +130,12 @@ def al(
         for b0 in range(0, s, blk):
             b = slice(b0, min(b0 + blk, s))
             n = b.stop - b.start
-            chol = _cholesky(sigma[b]).astype(dtype)
-            eps = standard_normal(rng, (n, d, k), dtype)
-            theta = mu[b].astype(dtype)[:, :, None] + chol @ eps  # θ_k ~ N(μ, Σ), (n, D, K)
-            columns = np.ascontiguousarray(theta.transpose(1, 0, 2)).reshape(d, n * k)
-            rewards = evaluate_params(model, columns)[0].reshape(n, k)  # eq. 5
+            chol_t = _cholesky(sigma[b]).astype(dtype).transpose(0, 2, 1)
+            eps = standard_normal(rng, (n, k, d), dtype)
+            theta = mu[b].astype(dtype)[:, None, :] + eps @ chol_t  # θ_k ~ N(μ, Σ), one per row: (n, K, D)
+            rewards = evaluate_rows(model, theta.reshape(n * k, d))[0].reshape(n, k)  # eq. 5
             w = reps.weights_batch(rewards, config.epsilon)  # eq. 3
-            mu[b], sigma[b] = reps.weighted_ml_columns(theta, w.p, config.unbiased)
+            mu[b], sigma[b] = reps.weighted_ml(theta, w.p, config.unbiased)
             sigma[b] = reps.regularise(sigma[b], config.floor)
             rollout_reward[b, u] = rewards.mean(axis=1)
         curve[:, u + 1], knocked = evaluate_params(model, mu.T)
@@ -150,11 +158,11 @@ def al_reference(
     curve, rollout_reward = [float(evaluate(task, trajectories(model, mu)).reward)], []
     for _ in range(config.updates):
         chol = _cholesky(sigma)
-        eps = standard_normal(rng, (1, d, k), config.dtype)[0].astype(float)
-        theta = mu[:, None] + chol @ eps  # (D, K)
-        rewards = evaluate(task, trajectories(model, theta.T)).reward  # eq. 5, per rollout
+        eps = standard_normal(rng, (1, k, d), config.dtype)[0].astype(float)
+        theta = mu + eps @ chol.T  # (K, D)
+        rewards = evaluate(task, trajectories(model, theta)).reward  # eq. 5, per rollout
         w = reps.weights(rewards, config.epsilon)  # eq. 3
-        mu, sigma = reps.weighted_ml(theta.T, w.p, config.unbiased)
+        mu, sigma = reps.weighted_ml(theta, w.p, config.unbiased)
         sigma = reps.regularise(sigma, config.floor)
         rollout_reward.append(float(rewards.mean()))
         curve.append(float(evaluate(task, trajectories(model, mu)).reward))

@@ -6,7 +6,8 @@
    ``"paper"``: eq. 6 as printed, per coordinate each curve's range rescaled to the reference's range keeping its
    own minimum, then divided by the reference's range (:func:`normalise_paper`, zero ranges as documented there
    and in docs/learning.md §4.2). Either way the cost below does not depend on units.
-2. Each curve becomes a cubic spline c_k(t) over normalised time t ∈ [0, 1].
+2. Each curve becomes a cubic spline c_k(t) over normalised time t ∈ [0, 1] (not-a-knot, as scipy's
+   ``CubicSpline``; all curves' splines from one banded solve, :func:`splines`).
 3. Each curve gets a time warp τ_k(t) whose derivative is a weighted sum of J = 10 equally spaced Gaussians
    (eq. 7), τ'(t) = Σ_j a_j φ_j(t) / Σ_j a_j Φ_j(1), τ(t) = Σ_j a_j Φ_j(t) / Σ_j a_j Φ_j(1) with Φ_j(t) = ∫_0^t φ_j,
    so τ(0) = 0 and τ(1) = 1 for any a.
@@ -16,26 +17,34 @@
    step undone) after one that does not. All curves are optimised together, each with its own rate. The
    overlapping Gaussians make C badly conditioned in a (plain descent needs thousands of steps), so by default
    the gradient is multiplied by a fixed metric, the pseudo-inverse of the Gram matrix of ∂τ/∂a at the identity
-   warp; ``precondition=False`` gives the plain rule.
+   warp; ``precondition=False`` gives the plain rule. A curve stops when a step that lowers C no longer lowers
+   it by ``tol`` (relative), or when the first-order decrease of a unit step, gᵀPg, falls below ``gtol``·C (a
+   stationary point; P the metric), or after ``max_iter`` trials; stopped curves are no longer evaluated.
 6. The warped splines are resampled at a common number of points.
+
+The cost is evaluated on the splines themselves (their piecewise cubic coefficients at the warped times), with
+the warp's two time bases in one matrix product and the gradient's in another.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal, TypedDict
+from typing import Any, Literal, TypedDict
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+from scipy.linalg import solve_banded
 from scipy.special import erf
 
+from . import jit
+
 N_GAUSSIANS = 10
-_TABLE = 2048  # dense samples of each spline used inside the optimisation
 FLAT = 1e-12  # m: a coordinate whose range (max − min) is at most this is constant (eq. 6's zero-range cases)
 
 Normalisation = Literal["isotropic", "paper"]
 NORMALISATIONS: tuple[Normalisation, ...] = ("isotropic", "paper")
+Engine = Literal["auto", "numba", "numpy"]
 
 
 class AlignOptions(TypedDict, total=False):
@@ -49,8 +58,10 @@ class AlignOptions(TypedDict, total=False):
     shrink: float
     max_iter: int
     tol: float
+    gtol: float
     precondition: bool
     normalisation: Normalisation
+    engine: Engine
 
 
 @dataclass(frozen=True)
@@ -156,16 +167,92 @@ def warp(a: np.ndarray, t: np.ndarray, n: int = N_GAUSSIANS) -> tuple[np.ndarray
     return (a @ big_phi.T) / norm[..., None], (a @ phi.T) / norm[..., None]
 
 
-def _table_eval(table: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """Linear interpolation of dense per-curve tables (K, G, d) at times tau (K, n) ∈ [0, 1] → (K, n, d)."""
-    k, g1, d = table.shape
-    g = g1 - 1
-    pos = np.clip(tau, 0.0, 1.0) * g
-    i = np.minimum(pos.astype(np.int64), g - 1)
-    f = (pos - i)[..., None]
-    flat = table.reshape(k * g1, d)  # one row gather (faster than table[rows, i]), the same values
-    idx = i + (np.arange(k) * g1)[:, None]
-    return flat[idx] * (1.0 - f) + flat[idx + 1] * f
+@dataclass(frozen=True, eq=False)
+class Splines:
+    """Cubic splines of curves over t ∈ [0, 1] (uniform knots), as local Hermite coefficients.
+
+    Curve k's interval i (of ``segments[k]``) is row ``offsets[k] + i`` of ``coef`` (rows, 4, d): with v ∈ [0, 1]
+    the position in the interval, c(t) = a0 + v·(a1 + v·(a2 + v·a3)) and c'(t) = (a1 + v·(2a2 + 3v·a3))·segments.
+    """
+
+    coef: np.ndarray
+    offsets: np.ndarray  # (K,) first row of each curve
+    segments: np.ndarray  # (K,) intervals per curve (points − 1)
+
+    def rows(self, tau: np.ndarray, which: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Coefficient rows (K', n) and positions v (K', n) at times tau (K', n) of curves *which* (default all)."""
+        seg = self.segments if which is None else self.segments[which]
+        off = self.offsets if which is None else self.offsets[which]
+        pos = np.clip(tau, 0.0, 1.0) * seg[:, None]
+        i = np.minimum(pos.astype(np.int64), (seg - 1)[:, None])
+        return i + off[:, None], pos - i
+
+    def __call__(self, tau: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
+        """Positions (K', n, d) at times tau (K', n)."""
+        idx, v = self.rows(tau, which)
+        c = self.coef[idx]  # (K', n, 4, d)
+        v = v[..., None]
+        return c[..., 0, :] + v * (c[..., 1, :] + v * (c[..., 2, :] + v * c[..., 3, :]))
+
+
+def splines(curves: Sequence[np.ndarray]) -> Splines:
+    """The not-a-knot cubic splines of *curves* (N_k, d) over uniform knots on [0, 1], as scipy's
+    ``CubicSpline(np.linspace(0, 1, N_k), c)`` (to rounding), all of at least 4 points in one banded solve of the
+    slopes (the blocks of a block-diagonal tridiagonal system); curves of 2 or 3 points through ``CubicSpline``."""
+    curves = [np.asarray(c, dtype=float) for c in curves]
+    d = curves[0].shape[1]
+    n = np.array([len(c) for c in curves])
+    seg = n - 1
+    offsets = np.concatenate([[0], np.cumsum(seg)[:-1]])
+    coef = np.empty((int(seg.sum()), 4, d))
+    big = np.flatnonzero(n >= 4)
+    if big.size:
+        y = np.concatenate([curves[k] for k in big])  # (S, d)
+        ns = n[big]
+        starts = np.concatenate([[0], np.cumsum(ns)[:-1]])
+        ends = starts + ns - 1
+        h_inv = np.repeat((ns - 1).astype(float), ns - 1)  # 1/h per interval
+        inner = np.ones(len(y), dtype=bool)
+        inner[ends] = False
+        m = np.diff(y, axis=0)[inner[:-1]] * h_inv[:, None]  # interval slopes (S − blocks, d)
+        m_start = np.concatenate([[0], np.cumsum(ns - 1)[:-1]])  # each block's first interval in m
+        # the slope system in scipy's form divided by h: s_{i−1} + 4 s_i + s_{i+1} = 3 (m_{i−1} + m_i), and the
+        # not-a-knot ends s_0 + 2 s_1 = (5 m_0 + m_1)/2, 2 s_{N−2} + s_{N−1} = (m_{N−3} + 5 m_{N−2})/2
+        ab = np.empty((3, len(y)))
+        ab[0], ab[1], ab[2] = 1.0, 4.0, 1.0  # upper (row j − 1, col j), diagonal, lower (row j + 1, col j)
+        rhs = np.empty_like(y)
+        interior = np.flatnonzero(inner & ~np.isin(np.arange(len(y)), starts))
+        block = np.searchsorted(starts, interior, side="right") - 1
+        local = interior - starts[block] + m_start[block]  # index of m_i for row i (m_{i−1} just before)
+        rhs[interior] = 3.0 * (m[local - 1] + m[local])
+        ab[1, starts], ab[1, ends] = 1.0, 1.0
+        ab[0, starts + 1], ab[2, ends - 1] = 2.0, 2.0
+        ab[0, starts[1:]] = 0.0  # no coupling across blocks
+        ab[2, ends[:-1]] = 0.0
+        ab[0, 0], ab[2, -1] = 0.0, 0.0
+        rhs[starts] = 0.5 * (5.0 * m[m_start] + m[m_start + 1])
+        last = m_start + ns - 2  # each block's last interval
+        rhs[ends] = 0.5 * (m[last - 1] + 5.0 * m[last])
+        slopes = solve_banded((1, 1), ab, rhs, overwrite_ab=True, overwrite_b=True, check_finite=False)
+        # Hermite form per interval in the local variable v = (t − t_i)/h: a1 = h s_i, a2 = h (3m − 2s_i − s_{i+1}),
+        # a3 = h (s_i + s_{i+1} − 2m)
+        h = 1.0 / h_inv[:, None]
+        s0, s1 = slopes[:-1][inner[:-1]], slopes[1:][inner[:-1]]
+        rows = np.concatenate([np.arange(offsets[k], offsets[k] + seg[k]) for k in big])
+        coef[rows, 0] = y[:-1][inner[:-1]]
+        coef[rows, 1] = h * s0
+        coef[rows, 2] = h * (3.0 * m - 2.0 * s0 - s1)
+        coef[rows, 3] = h * (s0 + s1 - 2.0 * m)
+    for k in np.flatnonzero(n < 4):  # 2 points: the line; 3: the parabola (CubicSpline's not-a-knot cases)
+        if n[k] < 2:
+            raise ValueError("a curve to align needs at least 2 points")
+        pp = CubicSpline(np.linspace(0.0, 1.0, n[k]), curves[k], axis=0)
+        h = 1.0 / seg[k]
+        c = pp.c  # (4, N − 1, d), powers 3..0 of (t − t_i)
+        piece = slice(offsets[k], offsets[k] + seg[k])
+        coef[piece, 0], coef[piece, 1] = c[3], c[2] * h
+        coef[piece, 2], coef[piece, 3] = c[1] * h**2, c[0] * h**3
+    return Splines(coef, offsets, seg)
 
 
 def align(
@@ -181,14 +268,20 @@ def align(
     shrink: float = 0.8,
     max_iter: int = 300,
     tol: float = 1e-10,
+    gtol: float = 1e-6,
     precondition: bool = True,
     normalisation: Normalisation = "isotropic",
+    engine: Engine = "auto",
 ) -> Alignment:
     """Align every curve (N_k, d) in time to the reference (an index into *curves*, or its own (N, d) curve).
 
     Returns the curves resampled at ``n_out`` points (default: the reference's length) after warping, in their
     own units (the normalisation, eq. 6 in the form ``normalisation``, only shapes the cost). A curve that is
     the reference (same index) keeps the identity warp.
+
+    ``engine``: the descent as compiled loops (``"numba"``, one curve after another, each to its own stop) or as
+    numpy arrays over all curves at once (``"numpy"``, the reference the compiled one is checked against); the
+    same rule, the same stops, costs and gradients to rounding. ``"auto"``: numba where it imports.
     """
     if normalisation not in NORMALISATIONS:
         raise ValueError(f"unknown normalisation {normalisation!r} (known: {', '.join(NORMALISATIONS)})")
@@ -197,40 +290,52 @@ def align(
     ref = curves[ref_idx] if ref_idx is not None else np.asarray(reference, dtype=float)
     n_out = len(ref) if n_out is None else n_out
     k = len(curves)
-    splines = [CubicSpline(np.linspace(0.0, 1.0, len(c)), c, axis=0) for c in curves]
-    ref_spline = CubicSpline(np.linspace(0.0, 1.0, len(ref)), ref, axis=0)
-    dense = np.linspace(0.0, 1.0, _TABLE + 1)
+    spl = splines(curves if ref_idx is not None else [*curves, ref])
     t = np.linspace(0.0, 1.0, n_eval)
-    if normalisation == "isotropic":  # eq. 6, one centre and scale for every curve (applied to the splines)
+    # eq. 6 as an affine map per curve, applied to the spline coefficients (the spline of the mapped points)
+    if normalisation == "isotropic":  # one centre and scale for every curve
         mean, spread = reference_frame(ref)
-        values = np.stack([(s(dense) - mean) / spread for s in splines])
-        slopes = np.stack([s.derivative()(dense) for s in splines]) / spread
-        target = (ref_spline(t) - mean) / spread
+        d = ref.shape[1]
+        maps = [(np.full(d, 1.0 / spread), -mean / spread)] * (k + 1)
     else:  # eq. 6 as printed: each curve's own per-coordinate map, from its points (step 2)
-        maps = [affine(c, ref, normalisation) for c in curves]
-        values = np.stack([s(dense) * sc + off for s, (sc, off) in zip(splines, maps, strict=True)])
-        slopes = np.stack([s.derivative()(dense) * sc for s, (sc, _) in zip(splines, maps, strict=True)])
-        ref_scale, ref_offset = affine(ref, ref, normalisation)
-        target = ref_spline(t) * ref_scale + ref_offset
+        maps = [affine(c, ref, normalisation) for c in curves] + [affine(ref, ref, normalisation)]
+    scale = np.repeat(np.stack([sc for sc, _ in maps[:k]]), spl.segments[:k], axis=0)  # (rows of curves, d)
+    shift = np.repeat(np.stack([off for _, off in maps[:k]]), spl.segments[:k], axis=0)
+    rows = int(spl.segments[:k].sum())
+    coef = spl.coef[:rows] * scale[:, None, :]
+    coef[:, 0] += shift
+    d = coef.shape[2]
+    coef_t = np.ascontiguousarray(coef.transpose(1, 2, 0)).reshape(4 * d, rows)  # (component, row): gathers
+    which_ref = np.array([ref_idx if ref_idx is not None else k])
+    target = (spl(t[None], which_ref)[0] * maps[-1][0] + maps[-1][1]).T[:, None, :]  # (d, 1, n)
+    seg_f = spl.segments[:k].astype(float)
+    last = spl.segments[:k] - 1
+    offsets = spl.offsets[:k]
     phi, big_phi, total = warp_basis(t, n_gaussians)
-    d = values.shape[-1]
-    table = np.ascontiguousarray(np.concatenate([values, slopes], axis=-1))
+    basis_t = np.ascontiguousarray(np.concatenate([big_phi, phi], axis=0).T)  # (J, 2n): τ·norm | τ'·norm
+    basis_g = np.ascontiguousarray(basis_t.T)  # (2n, J)
 
-    def cost_grad(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        norm = a @ total  # (K,)
-        tau = (a @ big_phi.T) / norm[:, None]  # eq. 7, integrated
-        dtau = (a @ phi.T) / norm[:, None]  # eq. 7
-        both = _table_eval(table, tau)  # c_k(τ) and c_k'(τ), (K, n, 2d)
-        resid = both[..., :d] - target  # (K, n, d)
+    def cost_grad(a: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. 8 and its gradient for the curves *idx* with Gaussian weights a (len(idx), J)."""
+        norm = a @ total  # (K',)
+        both = (a @ basis_t) / norm[:, None]  # eq. 7: τ (integrated) | τ'
+        tau, dtau = both[:, :n_eval], both[:, n_eval:]
+        seg = seg_f[idx][:, None]
+        pos = np.clip(tau, 0.0, 1.0) * seg
+        i = np.minimum(pos.astype(np.int64), last[idx][:, None])
+        v = pos - i
+        i += offsets[idx][:, None]
+        c = np.take(coef_t, i, axis=1).reshape(4, d, *i.shape)  # the spline pieces at τ: (4, d, K', n)
+        resid = c[0] + v * (c[1] + v * (c[2] + v * c[3])) - target  # c_k(τ) − c_ref(t), (d, K', n)
+        slope = c[1] + v * (2.0 * c[2] + (3.0 * v) * c[3])  # c_k'(τ) / segments
         neg = np.minimum(dtau, 0.0)
-        cost = (resid * resid).sum(axis=-1).mean(axis=-1) + penalty * (neg * neg).mean(axis=-1)  # eq. 8
-        slope = both[..., d:]  # c_k'(τ)
-        dc_dtau = 2.0 * (resid * slope).sum(axis=-1) / n_eval  # (K, n)
+        cost = ((resid * resid).sum(axis=(0, 2)) + penalty * (neg * neg).sum(axis=1)) / n_eval  # eq. 8
+        weights = np.empty_like(both)  # ∂C/∂τ | ∂C/∂τ'
+        np.multiply((resid * slope).sum(axis=0), seg * (2.0 / n_eval), out=weights[:, :n_eval])
+        np.multiply(neg, 2.0 * penalty / n_eval, out=weights[:, n_eval:])
         # ∂τ/∂a_j = (Φ_j(t) − τ Φ_j(1)) / norm;  ∂τ'/∂a_j = (φ_j(t) − τ' Φ_j(1)) / norm
-        g_fit = (dc_dtau @ big_phi - (dc_dtau * tau).sum(axis=-1)[:, None] * total) / norm[:, None]
-        dp = 2.0 * penalty * neg / n_eval
-        g_pen = (dp @ phi - (dp * dtau).sum(axis=-1)[:, None] * total) / norm[:, None]
-        return cost, g_fit + g_pen
+        grad = (weights @ basis_g - (weights * both).sum(axis=1)[:, None] * total) / norm[:, None]
+        return cost, grad
 
     a = np.tile(identity_params(n_gaussians), (k, 1))
     if precondition:
@@ -241,27 +346,202 @@ def align(
     frozen = np.zeros(k, dtype=bool)
     if ref_idx is not None:
         frozen[ref_idx] = True
-    cost, grad = cost_grad(a)
-    cost_before = cost.copy()
-    lr = np.full(k, rate)
-    it = 0
-    for it in range(1, max_iter + 1):  # noqa: B007 - the count is reported
-        active = ~frozen & (lr > 1e-9)
-        if not active.any():
-            break
-        trial = np.where(active[:, None], a - lr[:, None] * (grad @ pre), a)
-        new_cost, new_grad = cost_grad(trial)
-        better = active & (new_cost < cost)
-        small = better & (cost - new_cost < tol * np.maximum(cost, 1e-12))
-        a = np.where(better[:, None], trial, a)
-        grad = np.where(better[:, None], new_grad, grad)
-        cost = np.where(better, new_cost, cost)
-        lr = np.where(better, lr * grow, np.where(active, lr * shrink, lr))
-        frozen |= small
+    everyone = np.arange(k)
+    descend = _compiled() if engine in ("auto", "numba") else None
+    if engine == "numba" and descend is None:
+        raise RuntimeError("align(engine='numba'): numba is not installed")
+    if descend is not None:
+        rows_coef = np.ascontiguousarray(coef_t.T)  # (rows, 4·d): a point's pieces in one cache line
+        consts = (rows_coef, offsets, spl.segments[:k].astype(np.int64), np.ascontiguousarray(target[:, 0, :]))
+        cost_before, cost, last = descend(
+            a, frozen, *consts, basis_t, basis_g, total, pre, rate, grow, shrink, max_iter, tol, gtol, penalty
+        )
+        it = min(int(last) + 1, max_iter) if max_iter > 0 else 0
+    else:
+        cost, grad = cost_grad(a, everyone)
+        cost_before = cost.copy()
+        lr = np.full(k, rate)
+        it = 0
+        for it in range(1, max_iter + 1):  # noqa: B007 - the count is reported
+            idx = np.flatnonzero(~frozen & (lr > 1e-9))
+            if not idx.size:
+                break
+            step = grad[idx] @ pre
+            trial = a[idx] - lr[idx, None] * step
+            new_cost, new_grad = cost_grad(trial, idx)
+            old = cost[idx]
+            better = new_cost < old
+            small = better & (old - new_cost < tol * np.maximum(old, 1e-12))
+            won = idx[better]
+            a[won], grad[won], cost[won] = trial[better], new_grad[better], new_cost[better]
+            lr[idx] = np.where(better, lr[idx] * grow, lr[idx] * shrink)
+            # a stationary point: the first-order decrease of a unit step along −P·g is negligible
+            flat = better & ((new_grad * (new_grad @ pre)).sum(axis=1) < gtol * np.maximum(new_cost, 1e-300))
+            frozen[idx[small | flat]] = True
     times = np.linspace(0.0, 1.0, n_out)
     tau_out, _ = warp(a, times, n_gaussians)
     tau_out = np.clip(tau_out, 0.0, 1.0)
     if ref_idx is not None:
         tau_out[ref_idx] = times
-    aligned = np.stack([s(tk) for s, tk in zip(splines, tau_out, strict=True)])
+    aligned = spl(tau_out, everyone)
     return Alignment(aligned, tau_out, times, cost_before, cost, a, it)
+
+
+# --- the descent as compiled loops (numba) ----------------------------------------------------------------------
+# The same cost, gradient and rule as align's numpy loop, one curve at a time (the curves do not interact), in
+# float64 without fast-math: a fixed order of operations, so the same bits on every machine.
+
+
+def _cost_grad_loop(a, seg, off, coef, target, basis_t, basis_g, total, penalty, both, w, grad):
+    """Eq. 8 and its gradient for one curve with Gaussian weights a (J,); scratch both, w (2n,); grad (J,) out.
+    coef: the spline rows (rows, 4·d), a point's pieces side by side."""
+    n_basis, n2 = basis_t.shape
+    n = n2 // 2
+    d = target.shape[0]
+    norm = 0.0
+    for j in range(n_basis):
+        norm += a[j] * total[j]
+    for q in range(n2):
+        both[q] = 0.0
+    for j in range(n_basis):  # eq. 7 times norm: τ | τ'
+        aj = a[j]
+        for q in range(n2):
+            both[q] += aj * basis_t[j, q]
+    for q in range(n2):
+        both[q] /= norm
+    segf = float(seg)
+    fit = 0.0
+    pen = 0.0
+    for q in range(n):
+        x = both[q]
+        x = 0.0 if not x > 0.0 else (1.0 if x > 1.0 else x)  # clip (and NaN → 0)
+        x *= segf
+        i = int(x)
+        if i > seg - 1:
+            i = seg - 1
+        v = x - i
+        row = off + i
+        acc = 0.0
+        for dd in range(d):
+            c0 = coef[row, dd]
+            c1 = coef[row, d + dd]
+            c2 = coef[row, 2 * d + dd]
+            c3 = coef[row, 3 * d + dd]
+            r = c0 + v * (c1 + v * (c2 + v * c3)) - target[dd, q]
+            fit += r * r
+            acc += r * (c1 + v * (2.0 * c2 + (3.0 * v) * c3))
+        w[q] = acc * (segf * (2.0 / n))
+        neg = both[n + q]
+        neg = neg if neg < 0.0 else 0.0
+        pen += neg * neg
+        w[n + q] = neg * (2.0 * penalty / n)
+    for j in range(n_basis):
+        grad[j] = 0.0
+    s = 0.0
+    for q in range(n2):
+        wq = w[q]
+        s += wq * both[q]
+        for j in range(n_basis):
+            grad[j] += wq * basis_g[q, j]
+    for j in range(n_basis):
+        grad[j] = (grad[j] - s * total[j]) / norm
+    return (fit + penalty * pen) / n
+
+
+def _descend_loop(
+    a,
+    frozen,
+    coef_t,
+    offsets,
+    segs,
+    target,
+    basis_t,
+    basis_g,
+    total,
+    pre,
+    rate,
+    grow,
+    shrink,
+    max_iter,
+    tol,
+    gtol,
+    penalty,
+):
+    """align's descent for every curve in turn (a updated in place) → (costs before, after, last active trial)."""
+    k, n_basis = a.shape
+    n2 = basis_t.shape[1]
+    both = np.empty(n2)
+    w = np.empty(n2)
+    g = np.empty(n_basis)
+    g_new = np.empty(n_basis)
+    trial = np.empty(n_basis)
+    step = np.empty(n_basis)
+    cost_before = np.empty(k)
+    cost = np.empty(k)
+    last = 0
+    for c in range(k):
+        now = _cost_grad_jit(a[c], segs[c], offsets[c], coef_t, target, basis_t, basis_g, total, penalty, both, w, g)
+        cost_before[c] = now
+        if not frozen[c]:
+            lr = rate
+            for it in range(1, max_iter + 1):
+                if not lr > 1e-9:
+                    break
+                if it > last:
+                    last = it
+                for j in range(n_basis):
+                    acc = 0.0
+                    for i in range(n_basis):
+                        acc += g[i] * pre[i, j]
+                    step[j] = acc
+                for j in range(n_basis):
+                    trial[j] = a[c, j] - lr * step[j]
+                new = _cost_grad_jit(
+                    trial, segs[c], offsets[c], coef_t, target, basis_t, basis_g, total, penalty, both, w, g_new
+                )
+                if new < now:
+                    small = now - new < tol * max(now, 1e-12)
+                    for j in range(n_basis):
+                        a[c, j] = trial[j]
+                        g[j] = g_new[j]
+                    now = new
+                    lr *= grow
+                    decrease = 0.0  # gᵀ P g, the first-order decrease of a unit step
+                    for j in range(n_basis):
+                        acc = 0.0
+                        for i in range(n_basis):
+                            acc += g[i] * pre[i, j]
+                        decrease += g[j] * acc
+                    if small or decrease < gtol * max(new, 1e-300):
+                        break
+                else:
+                    lr *= shrink
+        cost[c] = now
+    return cost_before, cost, last
+
+
+_cost_grad_jit: Any = None
+_DESCEND: list[Any] = []
+
+
+def _compiled() -> Any:
+    """The compiled descent (numba, cached on disk beside this module), or None where numba
+    does not run (:mod:`.jit`)."""
+    global _cost_grad_jit
+    if not _DESCEND:
+        if jit.numba_module() is None:
+            _DESCEND.append(None)
+        else:
+            _cost_grad_jit = jit.njit(_cost_grad_loop)
+            _DESCEND.append(jit.njit(_descend_loop))
+    return _DESCEND[0]
+
+
+def warm_up() -> bool:
+    """Compile (or load from the cache) the descent now, on a tiny problem; True where numba is there."""
+    if _compiled() is None:
+        return False
+    t = np.linspace(0.0, 1.0, 12)
+    c = np.column_stack([t, t * t])
+    align([c, c[::-1].copy()], 0, 5, max_iter=2, engine="numba")
+    return True

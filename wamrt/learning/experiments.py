@@ -17,9 +17,9 @@ import contextlib
 import itertools
 import os
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from multiprocessing import get_context
 from typing import Any
 
@@ -229,28 +229,60 @@ def hgl_reward_table(
     }
 
 
+SHARE = 25  # simulations per job: every row is split into fixed shares (not the worker count), each seeded
+# from its own SeedSequence child, so rows spread over workers and the numbers do not depend on how many there are
+
+
 def _row_seed(seed: int, table: str, task: Task, k: int) -> np.random.SeedSequence:
     return np.random.SeedSequence([seed, _TABLE_IDS[table], len(task.arms), k])
 
 
-def _run_row(job: dict[str, Any]) -> dict[str, Any]:
-    """One table row: ``sims`` simulations with K rollouts per update (runs in a worker process)."""
+def _shares(sims: int) -> list[tuple[int, int]]:
+    """The fixed shares of a row's simulations: [0, 25), [25, 50), ..."""
+    return [(s0, min(s0 + SHARE, sims)) for s0 in range(0, sims, SHARE)]
+
+
+def _share_seeds(row: np.random.SeedSequence, sims: int) -> list[np.random.SeedSequence]:
+    """One SeedSequence child of the row's seed per share (the row's own seed is not used directly)."""
+    return row.spawn(len(_shares(sims)))
+
+
+def _al_cost(sims: int, k: int, updates: int, arms: int) -> float:
+    """A job's estimated cost in µs (only its order matters): rollouts × arms plus a per-update overhead."""
+    return sims * updates * (k * arms + 30.0)
+
+
+def _run_share(job: dict[str, Any]) -> dict[str, Any]:
+    """One share of a table row: ``sims`` simulations with K rollouts per update (runs in a worker process)."""
     task = task_by_name(job["task"])
     config = replace(job["config"], rollouts=job["k"], updates=job["updates"])
     t0, c0 = time.perf_counter(), time.process_time()
     res = al(task, config, np.random.default_rng(job["seed"]), job["sims"], job.get("mean"), job.get("cov"))
     return {
-        "rollouts": job["k"],
-        "success": 100.0 * float(res.success.mean()),
-        "reward": float(res.reward.mean()),
-        "reward_best": float(res.reward.max()),
+        "success": res.success.tolist(),
+        "reward": res.reward.tolist(),
         "seconds": time.perf_counter() - t0,
         "cpu_seconds": time.process_time() - c0,  # this process (BLAS threads included)
     }
 
 
+def _merge_row(k: int, parts: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """A row from its shares, in share order."""
+    success = np.concatenate([p["success"] for p in parts]).astype(bool)
+    reward = np.concatenate([p["reward"] for p in parts])
+    return {
+        "rollouts": k,
+        "success": 100.0 * float(success.mean()),
+        "reward": float(reward.mean()),
+        "reward_best": float(reward.max()),
+        "seconds": float(sum(p["seconds"] for p in parts)),  # summed over the shares (they may run in parallel)
+        "cpu_seconds": float(sum(p["cpu_seconds"] for p in parts)),
+        "shares": len(parts),
+    }
+
+
 def _hgl_starts(job: dict[str, Any]) -> dict[str, Any]:
-    """HGL on synthetic users' samples and HGAL's initial Gaussians for some simulations (a worker's share).
+    """HGL on synthetic users' samples and HGAL's initial Gaussians for some simulations (a share).
 
     ``familiarity``: the user's level per trial (a list), or one level for every trial."""
     task = task_by_name(job["task"])
@@ -269,9 +301,66 @@ def _hgl_starts(job: dict[str, Any]) -> dict[str, Any]:
     return {"mean": np.stack(means), "cov": np.stack(covs), "success": success, "reward": rewards, "cpu": cpu}
 
 
+def _run_hgal_share(job: dict[str, Any]) -> dict[str, Any]:
+    """Table 3 for one share of simulations: each simulation's novice user makes max(N) corrections once; for
+    every N, HGL on the first N of them and HGAL's start (HGL is recomputed per N), then AL for the share's
+    simulations from those starts, seeded per (N, share)."""
+    task = task_by_name(job["task"])
+    trials: list[int] = job["trials"]
+    options: HGLOptions = job["hgl_options"]
+    config: ALConfig = job["config"]
+    t0, c0 = time.perf_counter(), time.process_time()
+    most = max(trials)
+    per_n: dict[int, dict[str, list[Any]]] = {
+        n: {"mean": [], "cov": [], "hgl_success": [], "hgl_reward": []} for n in trials
+    }
+    for seed in job["seeds"]:
+        samples = user_samples(task, most, np.random.default_rng(seed), familiarity_curve(most, job["rate"]))
+        for n in trials:
+            first = hgl(samples[:n], task, job["hgl_epsilon"], **options)  # the user's first n trials
+            mean, cov = hgal_init(task, samples[:n], first, config)
+            got = per_n[n]
+            got["mean"].append(mean)
+            got["cov"].append(cov)
+            got["hgl_success"].append(bool(first.success))
+            got["hgl_reward"].append(float(first.reward))
+    hgl_wall, hgl_cpu = time.perf_counter() - t0, time.process_time() - c0
+    out: dict[str, Any] = {"hgl_seconds": hgl_wall, "hgl_cpu_seconds": hgl_cpu, "rows": {}}
+    for n in trials:
+        got = per_n[n]
+        part = _run_share(
+            {
+                "task": job["task"],
+                "k": job["k"],
+                "sims": len(job["seeds"]),
+                "updates": job["updates"],
+                "config": config,
+                "seed": job["al_seeds"][n],
+                "mean": np.stack(got["mean"]),
+                "cov": np.stack(got["cov"]),
+            }
+        )
+        out["rows"][n] = {**part, "hgl_success": got["hgl_success"], "hgl_reward": got["hgl_reward"]}
+    return out
+
+
+def _dispatch(job: dict[str, Any]) -> Any:
+    """Run a job of any table (its ``run`` names the function; picklable by reference)."""
+    return job["run"](job)
+
+
+def warm_up() -> None:
+    """Load (or compile, the first time on a machine) the compiled rollout kernel and alignment descent."""
+    from . import alignment, batch
+
+    batch.warm_up()
+    alignment.warm_up()
+
+
 @contextlib.contextmanager
 def worker_pool(workers: int) -> Iterator[Executor | None]:
-    """A process pool of *workers* (None for one) whose workers run BLAS single-threaded; reuse it across tables."""
+    """A process pool of *workers* (None for one) whose workers run BLAS single-threaded and start by loading the
+    compiled kernels (:func:`warm_up`); reuse it across tables."""
     if workers <= 1:
         yield None
         return
@@ -279,7 +368,7 @@ def worker_pool(workers: int) -> Iterator[Executor | None]:
     saved = {k: os.environ.get(k) for k in names}
     os.environ.update({k: "1" for k in names})  # read by each spawned worker when it imports numpy
     try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=warm_up) as pool:
             yield pool
     finally:
         for k, v in saved.items():
@@ -303,7 +392,31 @@ def _pool_map(fn: Any, jobs: list[dict[str, Any]], workers: int | Executor) -> l
     return [done[i] for i in range(len(jobs))]
 
 
-def _table(
+@dataclass(eq=False)
+class TablePlan:
+    """A table as jobs for a pool and the function that makes its document from their results (in job order);
+    plans from several tables can share one pool map (:func:`run_plans`), costliest job first."""
+
+    jobs: list[dict[str, Any]]
+    finish: Callable[[list[Any]], dict[str, Any]]
+
+
+def run_plans(plans: Sequence[TablePlan], workers: int | Executor = 1) -> list[dict[str, Any]]:
+    """Every plan's jobs in one map over *workers* (costliest first), then each plan's document."""
+    t0 = time.perf_counter()
+    jobs = [j for plan in plans for j in plan.jobs]
+    got = _pool_map(_dispatch, jobs, workers)
+    docs, i = [], 0
+    for plan in plans:
+        docs.append(plan.finish(got[i : i + len(plan.jobs)]))
+        i += len(plan.jobs)
+    wall = time.perf_counter() - t0
+    for doc in docs:
+        doc.setdefault("seconds", wall)
+    return docs
+
+
+def _al_jobs(
     task: Task,
     table: str,
     rollouts: Sequence[int],
@@ -311,24 +424,64 @@ def _table(
     updates: int,
     seed: int,
     config: ALConfig,
-    workers: int | Executor,
     starts: dict[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
     jobs = []
     for k in rollouts:
-        job = {
+        seeds = _share_seeds(_row_seed(seed, table, task, int(k)), sims)
+        for (s0, s1), share_seed in zip(_shares(sims), seeds, strict=True):
+            job = {
+                "run": _run_share,
+                "task": task.name,
+                "k": int(k),
+                "sims": s1 - s0,
+                "updates": updates,
+                "config": config,
+                "seed": share_seed,
+                "cost": _al_cost(s1 - s0, int(k), updates, len(task.arms)),
+            }
+            if starts is not None:
+                job.update(mean=starts["mean"][s0:s1], cov=starts["cov"][s0:s1])
+            jobs.append(job)
+    return jobs
+
+
+def _al_rows(rollouts: Sequence[int], sims: int, got: list[Any]) -> list[dict[str, Any]]:
+    n = len(_shares(sims))
+    return [_merge_row(int(k), got[i * n : (i + 1) * n]) for i, k in enumerate(rollouts)]
+
+
+def al_success_plan(
+    task: Task | str,
+    rollouts: Sequence[int] = PAPER_ROLLOUTS,
+    sims: int = 100,
+    updates: int = 100,
+    seed: int = 0,
+    config: ALConfig = ALConfig(),  # noqa: B008 - frozen
+    variant: Variant | None = None,
+) -> TablePlan:
+    """:func:`al_success_table` as a :class:`TablePlan`."""
+    task = task_by_name(task) if isinstance(task, str) else task
+    config = variant.al_config() if variant is not None else config
+    rollouts = [int(k) for k in rollouts]
+
+    def finish(got: list[Any]) -> dict[str, Any]:
+        named = {"variant": variant.name, "variant_settings": variant.describe()} if variant is not None else {}
+        return {
+            "table": 2,
+            "method": "AL",
             "task": task.name,
-            "k": int(k),
+            **named,
             "sims": sims,
             "updates": updates,
-            "config": config,
-            "seed": _row_seed(seed, table, task, int(k)),
-            "cost": (k + 20) * len(task.arms),
+            "seed": seed,
+            "share": SHARE,
+            "config": _config_doc(config),
+            "rows": _al_rows(rollouts, sims, got),
+            "paper": _paper(task, rollouts),
         }
-        if starts is not None:
-            job.update(mean=starts["mean"], cov=starts["cov"])
-        jobs.append(job)
-    return _pool_map(_run_row, jobs, workers)
+
+    return TablePlan(_al_jobs(task, "al", rollouts, sims, updates, seed, config), finish)
 
 
 def al_success_table(
@@ -343,25 +496,85 @@ def al_success_table(
 ) -> dict[str, Any]:
     """Table 2: AL success (% of ``sims`` simulations) after ``updates`` REPS updates, per rollouts per update.
 
-    With ``variant`` its AL settings replace ``config`` and the document names it."""
+    Each row runs in shares of :data:`SHARE` simulations, seeded from the row's SeedSequence children (so the
+    numbers do not depend on ``workers``). With ``variant`` its AL settings replace ``config`` and the document
+    names it."""
+    return run_plans([al_success_plan(task, rollouts, sims, updates, seed, config, variant)], workers)[0]
+
+
+def hgal_success_plan(
+    task: Task | str,
+    trials: Sequence[int] = PAPER_TRIALS,
+    sims: int = 100,
+    updates: int = TABLE3_UPDATES,
+    rollouts: int = TABLE3_ROLLOUTS,
+    seed: int = 0,
+    variant: Variant = WAMRT,
+    familiarity_rate: float = 0.25,
+) -> TablePlan:
+    """:func:`hgal_success_table` as a :class:`TablePlan`."""
     task = task_by_name(task) if isinstance(task, str) else task
-    t0 = time.perf_counter()
-    config = variant.al_config() if variant is not None else config
-    rows = _table(task, "al", rollouts, sims, updates, seed, config, workers)
-    named = {"variant": variant.name, "variant_settings": variant.describe()} if variant is not None else {}
-    return {
-        "table": 2,
-        "method": "AL",
-        "task": task.name,
-        **named,
-        "sims": sims,
-        "updates": updates,
-        "seed": seed,
-        "config": _config_doc(config),
-        "rows": rows,
-        "paper": _paper(task, rollouts),
-        "seconds": time.perf_counter() - t0,
-    }
+    config = variant.al_config(rollouts, updates)
+    trials = [int(n) for n in trials]
+    users = np.random.SeedSequence([seed, 34, len(task.arms)]).spawn(sims)  # one user per simulation
+    al_seeds = {n: _share_seeds(_row_seed(seed, "hgal_trials", task, n), sims) for n in trials}
+    arms = len(task.arms)
+    jobs = [
+        {
+            "run": _run_hgal_share,
+            "task": task.name,
+            "seeds": users[s0:s1],
+            "trials": trials,
+            "rate": familiarity_rate,
+            "config": config,
+            "hgl_epsilon": variant.hgl_epsilon,
+            "hgl_options": variant.hgl_options(),
+            "k": rollouts,
+            "updates": updates,
+            "al_seeds": {n: al_seeds[n][i] for n in trials},
+            # HGL: about 2 ms per sample and arm; then one AL run per N
+            "cost": (s1 - s0) * (2000.0 * arms * sum(trials))
+            + len(trials) * _al_cost(s1 - s0, rollouts, updates, arms),
+        }
+        for i, (s0, s1) in enumerate(_shares(sims))
+    ]
+    paper = dict(zip(PAPER_TRIALS, PAPER_TABLE3.get(task.name, ()), strict=True))
+
+    def finish(got: list[Any]) -> dict[str, Any]:
+        rows = []
+        for n in trials:
+            parts = [g["rows"][n] for g in got]
+            row = _merge_row(rollouts, parts)
+            hgl_success = np.concatenate([p["hgl_success"] for p in parts])
+            hgl_reward = np.concatenate([p["hgl_reward"] for p in parts])
+            row.update(
+                trials=n,
+                hgl_success=100.0 * float(hgl_success.mean()),
+                hgl_reward=float(hgl_reward.mean()),
+                paper=paper.get(n),
+            )
+            rows.append(row)
+        return {
+            "table": 3,
+            "method": "HGAL",
+            "design": "N = HGL rollouts (novice user trials); AL fixed",
+            "task": task.name,
+            "variant": variant.name,
+            "variant_settings": variant.describe(),
+            "sims": sims,
+            "updates": updates,
+            "rollouts": rollouts,
+            "seed": seed,
+            "share": SHARE,
+            "familiarity_rate": familiarity_rate,
+            "config": _config_doc(config),
+            "rows": rows,
+            "paper": {n: paper[n] for n in trials if n in paper} or None,
+            "hgl_seconds": float(sum(g["hgl_seconds"] for g in got)),  # summed over the shares
+            "hgl_cpu_seconds": float(sum(g["hgl_cpu_seconds"] for g in got)),
+        }
+
+    return TablePlan(jobs, finish)
 
 
 def hgal_success_table(
@@ -380,72 +593,27 @@ def hgal_success_table(
     Per simulation one novice synthetic user (Table 1's :func:`familiarity_curve`) makes N corrections; HGL
     merges them and AL continues for ``updates`` × ``rollouts`` (the paper: 100 × 20) from
     :func:`~wamrt.learning.al.hgal_init`, all in ``variant``. A simulation's user is the same for every N (the
-    N = 5 samples are the first five of the N = 10 ones) and for every variant; HGL alone is reported beside.
+    N = 5 samples are the first five of the N = 10 ones: one run of max(N) trials, HGL recomputed per N) and for
+    every variant; HGL alone is reported beside. Jobs are shares of :data:`SHARE` simulations (HGL for every N,
+    then AL per N seeded from that row's SeedSequence child for the share), independent of ``workers``.
     """
-    task = task_by_name(task) if isinstance(task, str) else task
-    t0 = time.perf_counter()
-    config = variant.al_config(rollouts, updates)
-    seeds = np.random.SeedSequence([seed, 34, len(task.arms)]).spawn(sims)
-    parts = max(1, min(workers if isinstance(workers, int) else _size(workers), sims))
-    jobs = [
-        {
-            "task": task.name,
-            "seeds": seeds[i::parts],
-            "trials": int(n),
-            "familiarity": familiarity_curve(int(n), familiarity_rate),
-            "config": config,
-            "hgl_epsilon": variant.hgl_epsilon,
-            "hgl_options": variant.hgl_options(),
-            "cost": int(n) * len(task.arms),
-        }
-        for n in trials
-        for i in range(parts)
-    ]
-    got = _pool_map(_hgl_starts, jobs, workers)
-    order = np.argsort(np.concatenate([np.arange(sims)[i::parts] for i in range(parts)]))
-    hgl_cpu = float(sum(sum(g["cpu"]) for g in got))
-    t_hgl = time.perf_counter() - t0
-    al_jobs, hgl_rows = [], []
-    for j, n in enumerate(trials):
-        share = got[j * parts : (j + 1) * parts]
-        starts = {key: np.concatenate([g[key] for g in share])[order] for key in ("mean", "cov", "success", "reward")}
-        hgl_rows.append((100.0 * float(np.mean(starts["success"])), float(np.mean(starts["reward"]))))
-        al_jobs.append(
-            {
-                "task": task.name,
-                "k": rollouts,
-                "sims": sims,
-                "updates": updates,
-                "config": config,
-                "seed": _row_seed(seed, "hgal_trials", task, int(n)),
-                "mean": starts["mean"],
-                "cov": starts["cov"],
-                "cost": rollouts * len(task.arms),
-            }
-        )
-    rows = _pool_map(_run_row, al_jobs, workers)
-    paper = dict(zip(PAPER_TRIALS, PAPER_TABLE3.get(task.name, ()), strict=True))
-    for row, n, (hgl_success, hgl_reward) in zip(rows, trials, hgl_rows, strict=True):
-        row.update(trials=int(n), hgl_success=hgl_success, hgl_reward=hgl_reward, paper=paper.get(int(n)))
-    return {
-        "table": 3,
-        "method": "HGAL",
-        "design": "N = HGL rollouts (novice user trials); AL fixed",
-        "task": task.name,
-        "variant": variant.name,
-        "variant_settings": variant.describe(),
-        "sims": sims,
-        "updates": updates,
-        "rollouts": rollouts,
-        "seed": seed,
-        "familiarity_rate": familiarity_rate,
-        "config": _config_doc(config),
-        "rows": rows,
-        "paper": {n: paper[n] for n in trials if n in paper} or None,
-        "hgl_seconds": t_hgl,
-        "hgl_cpu_seconds": hgl_cpu,
-        "seconds": time.perf_counter() - t0,
-    }
+    plan = hgal_success_plan(task, trials, sims, updates, rollouts, seed, variant, familiarity_rate)
+    return run_plans([plan], workers)[0]
+
+
+def paper_tables_plans(
+    variant: Variant,
+    sims: int = 100,
+    tasks: Sequence[str] = ("single", "dual"),
+    seed: int = 0,
+    updates: int = 100,
+    rollouts: Sequence[int] = PAPER_ROLLOUTS,
+    trials: Sequence[int] = PAPER_TRIALS,
+) -> list[TablePlan]:
+    """Tables 2 and 3 in the paper's design for *tasks* in one variant, as plans for one pool map."""
+    plans = [al_success_plan(t, rollouts, sims, updates, seed, variant=variant) for t in tasks]
+    plans += [hgal_success_plan(t, trials, sims, TABLE3_UPDATES, TABLE3_ROLLOUTS, seed, variant) for t in tasks]
+    return plans
 
 
 def hgal_rollouts_table(
@@ -461,21 +629,31 @@ def hgal_rollouts_table(
 ) -> dict[str, Any]:
     """HGAL success per AL rollouts per update (not the paper's Table 3): per simulation a practised synthetic
     user makes ``trials`` corrections, HGL merges them (wamrt's defaults) and AL continues from the HGL result
-    (:func:`wamrt.learning.al.hgal_init`)."""
+    (:func:`wamrt.learning.al.hgal_init`). HGL and every row run in fixed shares of :data:`SHARE` simulations."""
     task = task_by_name(task) if isinstance(task, str) else task
     t0 = time.perf_counter()
     seeds = np.random.SeedSequence([seed, 33, len(task.arms)]).spawn(sims)
-    parts = max(1, min(workers if isinstance(workers, int) else _size(workers), sims))
-    shares = [seeds[i::parts] for i in range(parts)]
     jobs = [
-        {"task": task.name, "seeds": s, "trials": trials, "config": config, "hgl_epsilon": hgl_epsilon} for s in shares
+        {
+            "run": _hgl_starts,
+            "task": task.name,
+            "seeds": seeds[s0:s1],
+            "trials": trials,
+            "config": config,
+            "hgl_epsilon": hgl_epsilon,
+            "cost": s1 - s0,
+        }
+        for s0, s1 in _shares(sims)
     ]
-    got = _pool_map(_hgl_starts, jobs, workers)
-    order = np.argsort(np.concatenate([np.arange(sims)[i::parts] for i in range(parts)]))
-    starts = {key: np.concatenate([g[key] for g in got])[order] for key in ("mean", "cov", "success", "reward")}
+    got = _pool_map(_dispatch, jobs, workers)
+    starts = {key: np.concatenate([g[key] for g in got]) for key in ("mean", "cov", "success", "reward")}
     hgl_cpu = float(sum(sum(g["cpu"]) for g in got))
     t_hgl = time.perf_counter() - t0
-    rows = _table(task, "hgal", rollouts, sims, updates, seed, config, workers, starts)
+    rows = _al_rows(
+        rollouts,
+        sims,
+        _pool_map(_dispatch, _al_jobs(task, "hgal", rollouts, sims, updates, seed, config, starts), workers),
+    )
     return {
         "table": "3-rollouts",
         "method": "HGAL",
@@ -484,6 +662,7 @@ def hgal_rollouts_table(
         "updates": updates,
         "seed": seed,
         "trials": trials,
+        "share": SHARE,
         "config": _config_doc(config),
         "rows": rows,
         "hgl_success": 100.0 * float(np.mean(starts["success"])),
@@ -492,10 +671,6 @@ def hgal_rollouts_table(
         "hgl_cpu_seconds": hgl_cpu,
         "seconds": time.perf_counter() - t0,
     }
-
-
-def _size(pool: Executor) -> int:
-    return int(getattr(pool, "_max_workers", 1))
 
 
 def _paper(task: Task, rollouts: Sequence[int]) -> dict[int, int] | None:

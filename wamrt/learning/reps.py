@@ -15,10 +15,13 @@ in reward units. See docs/learning.md §1–2.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.optimize import brentq
 from scipy.special import logsumexp
+
+from . import jit
 
 ETA_MIN = 1e-12  # normalised units; exp(−1/η) underflows to 0 long before this
 ETA_MAX = 1e6
@@ -85,12 +88,15 @@ def weights(rewards: np.ndarray, epsilon: float = 0.5) -> RepsWeights:
     return RepsWeights(p, float(eta * span), float(sample_kl(p)))
 
 
-def weights_batch(rewards: np.ndarray, epsilon: float = 0.5, tol: float = 1e-10, max_iter: int = 100) -> RepsWeights:
+def weights_batch(
+    rewards: np.ndarray, epsilon: float = 0.5, tol: float = 1e-10, max_iter: int = 100, engine: str = "auto"
+) -> RepsWeights:
     """REPS weights for many independent sets at once: ``(..., K)`` returns → ``(..., K)`` weights.
 
     Solves KL(η) = ε (i.e. g'(η) = 0) for every set together by safeguarded Newton on u = log η: KL decreases
     monotonically in u with dKL/du = −Var_p(r)/η²; a bracket [lo, hi] is kept and a step that leaves it is
-    replaced by bisection.
+    replaced by bisection. ``engine``: ``"numpy"`` all sets as arrays (the reference), ``"numba"`` the same
+    iteration compiled, one set after another (``"auto"``: numba where it imports).
     """
     r, span = normalise(rewards)
     batch, k = r.shape[:-1], r.shape[-1]
@@ -103,6 +109,12 @@ def weights_batch(rewards: np.ndarray, epsilon: float = 0.5, tol: float = 1e-10,
     guess = np.maximum(r2.std(axis=-1) / np.sqrt(2.0 * epsilon), 1e-6)  # small-KL expansion KL ≈ Var/(2η²)
     u[live] = np.log(guess[live])
     idx = np.flatnonzero(live)
+    newton = _compiled() if engine != "numpy" else None
+    if engine == "numba" and newton is None:
+        raise RuntimeError("weights_batch(engine='numba'): numba is not installed")
+    if newton is not None:
+        newton(np.ascontiguousarray(r2), idx, u, lo, hi, float(epsilon), float(tol), int(max_iter))
+        idx = idx[:0]
     for _ in range(max_iter):
         if idx.size == 0:
             break
@@ -142,7 +154,22 @@ def weighted_ml(samples: np.ndarray, p: np.ndarray, unbiased: bool = True) -> tu
     μ' = Σ p_k θ_k;  Σ' = Σ p_k (θ_k − μ')(θ_k − μ')ᵀ / Z, with Z = 1 − Σ p_k² (unbiased) or Z = 1 (plain ML).
     When one sample carries all the weight Z → 0 and the unbiased covariance is taken as 0.
     """
-    return weighted_ml_columns(np.swapaxes(np.asarray(samples), -1, -2), p, unbiased)
+    theta = np.asarray(samples)
+    if theta.dtype != np.float32:
+        theta = theta.astype(float)
+    p = np.asarray(p, dtype=float)
+    mean = np.einsum("...kd,...k->...d", theta, p)
+    delta = theta - mean[..., None, :].astype(theta.dtype)  # float32 samples stay float32 (accuracy ~1e-7)
+    delta *= np.sqrt(p).astype(delta.dtype)[..., :, None]
+    cov = (np.swapaxes(delta, -1, -2) @ delta).astype(float)  # AᵀA
+    return mean, _normalised(cov, p, unbiased)
+
+
+def _normalised(cov: np.ndarray, p: np.ndarray, unbiased: bool) -> np.ndarray:
+    if unbiased:
+        z = 1.0 - (p * p).sum(axis=-1)
+        cov = cov / np.where(z > 1e-12, z, np.inf)[..., None, None]
+    return 0.5 * (cov + np.swapaxes(cov, -1, -2))
 
 
 def weighted_ml_columns(samples: np.ndarray, p: np.ndarray, unbiased: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -155,13 +182,66 @@ def weighted_ml_columns(samples: np.ndarray, p: np.ndarray, unbiased: bool = Tru
     delta = theta - mean[..., None].astype(theta.dtype)  # float32 samples stay float32 (accuracy ~1e-7)
     delta *= np.sqrt(p).astype(delta.dtype)[..., None, :]
     cov = (delta @ np.swapaxes(delta, -1, -2)).astype(float)  # A Aᵀ: numpy's symmetric rank-k product
-    if unbiased:
-        z = 1.0 - (p * p).sum(axis=-1)
-        cov = cov / np.where(z > 1e-12, z, np.inf)[..., None, None]
-    return mean, 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    return mean, _normalised(cov, p, unbiased)
 
 
 def regularise(cov: np.ndarray, floor: float = 0.0, jitter: float = 1e-10) -> np.ndarray:
     """Σ + (floor² + jitter)·I: a floor on the exploration standard deviation (weight units) and PD jitter."""
     d = cov.shape[-1]
     return cov + (floor * floor + jitter) * np.eye(d)
+
+
+# --- weights_batch's iteration compiled (numba): the same steps for one set after another ----------------------
+
+
+def _newton_loop(r2, idx, u, lo, hi, epsilon, tol, max_iter):
+    """weights_batch's safeguarded Newton on u = log η for the sets *idx* of r2 (n, K); u, lo, hi in place."""
+    k = r2.shape[1]
+    e = np.empty(k)
+    for c in range(idx.shape[0]):
+        i = idx[c]
+        for _ in range(max_iter):
+            eta = np.exp(u[i])
+            s = 0.0
+            for j in range(k):
+                e[j] = np.exp(r2[i, j] / eta)
+                s += e[j]
+            mean = 0.0
+            pz = 0.0
+            sq = 0.0
+            for j in range(k):
+                pj = e[j] / s
+                rj = r2[i, j]
+                mean += pj * rj
+                pz += pj * (rj / eta)
+                sq += pj * rj * rj
+            kl = pz - np.log(s / k)
+            var = sq - mean * mean
+            if var < 0.0:
+                var = 0.0
+            f = kl - epsilon
+            done = abs(f) < tol
+            if f > 0:  # KL too large: η must grow
+                lo[i] = u[i]
+            else:
+                hi[i] = u[i]
+            slope = var / (eta * eta)
+            step = u[i] + f / slope if slope > 0 else np.nan
+            if not (step > lo[i] and step < hi[i]):
+                step = 0.5 * (lo[i] + hi[i])
+            if done:
+                break
+            u[i] = step
+            if not hi[i] - lo[i] > 1e-15:
+                break
+
+
+_NEWTON: list[Any] = []
+
+
+def _compiled() -> Any:
+    """The compiled iteration (numba, cached on disk beside this module), or None where numba
+    does not run (:mod:`.jit`)."""
+    if not _NEWTON:
+        _NEWTON.append(jit.njit(_newton_loop))
+    return _NEWTON[0]

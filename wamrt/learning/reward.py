@@ -88,16 +88,42 @@ def reward(task: Task, paths: Paths) -> np.ndarray:
 
 # --- fast kernel: time-major coordinates, preallocated scratch, exact segment test only where needed ---------
 
+# Relative margin on the working-precision quantities of the kernel's bounds: far above their rounding error
+# (each is at most a few roundings from the vertices: ~4 units of roundoff), so the bounds stay conservative.
+MARGIN = {
+    np.dtype(np.float32): 64 * float(np.finfo(np.float32).eps),
+    np.dtype(np.float64): 64 * float(np.finfo(float).eps),
+}
 
-def _pair_hits(x: np.ndarray, y: np.ndarray, i: np.ndarray, col: np.ndarray, c: np.ndarray, clearance2: float):
-    """Exact test of segments (x[i], y[i]) → (x[i + 1], y[i + 1]) of columns ``col`` against bottle *c*."""
-    x0, y0 = x[i, col].astype(np.float64), y[i, col].astype(np.float64)
-    dx, dy = x[i + 1, col] - x0, y[i + 1, col] - y0
-    ax, ay = x0 - c[0], y0 - c[1]
-    den = np.maximum(dx * dx + dy * dy, np.finfo(np.float64).tiny)
-    t = np.clip(-(ax * dx + ay * dy) / den, 0.0, 1.0)
-    ex, ey = ax + t * dx, ay + t * dy
-    return ex * ex + ey * ey < clearance2
+
+class Pending:
+    """Segments left to the exact test, collected over calls and tested together (fewer, larger numpy calls).
+
+    Each entry: the key of (column, bottle) it may add a hit to, the segment's ends in float64, the bottle."""
+
+    def __init__(self) -> None:
+        self.parts: list[tuple[np.ndarray, ...]] = []
+
+    def add(self, keys: np.ndarray, x: np.ndarray, y: np.ndarray, i: np.ndarray, col: np.ndarray, c: np.ndarray):
+        ax, ay = x[i, col].astype(np.float64), y[i, col].astype(np.float64)
+        bx, by = x[i + 1, col].astype(np.float64), y[i + 1, col].astype(np.float64)
+        cx, cy = np.full(len(keys), c[0]), np.full(len(keys), c[1])
+        self.parts.append((keys, ax, ay, bx, by, cx, cy))
+
+    def hits(self, clearance: float, m: int, stride: int) -> np.ndarray:
+        """Per column (*m* of them, keys ``j·stride + b``), the number of bottles b with at least one pending
+        segment inside the clearance, by :func:`polyline_distance`'s own float64 arithmetic (the same operations
+        in the same order, so the same bits)."""
+        if not self.parts:
+            return np.zeros(m, dtype=np.int64)
+        keys, ax, ay, bx, by, cx, cy = (np.concatenate(a) for a in zip(*self.parts, strict=True))
+        abx, aby = bx - ax, by - ay
+        den = np.maximum(abx * abx + aby * aby, np.finfo(np.float64).tiny)
+        t = np.clip(((cx - ax) * abx + (cy - ay) * aby) / den, 0.0, 1.0)
+        ex, ey = ax + t * abx - cx, ay + t * aby - cy
+        knocked = np.zeros(m * stride, dtype=bool)
+        knocked[keys[np.sqrt(ex * ex + ey * ey) < clearance]] = True  # a bottle counts once per column
+        return knocked.reshape(m, stride).sum(axis=1)
 
 
 def scratch(n: int, m: int, dtype: np.dtype | type = np.float64) -> np.ndarray:
@@ -110,17 +136,49 @@ def terms_time_major(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Path length and bottles knocked for time-major coordinates ``(d, T, M)`` (x, y first) → ``(M,)``, ``(M,)``.
 
-    Same geometry as :func:`path_length` and :func:`bottles_knocked`. The bottle test first takes the nearest
-    vertex: inside the clearance is a hit. Otherwise, where the nearest point q of a segment is inside it, the
-    segment is perpendicular to c − q, so for the end e nearer to q (|q − e| ≤ ℓ/2)
-    |c − q|² = |c − e|² − |q − e|² ≥ |c − e|² − ℓ_max²/4. A segment whose two ends are both at d² ≥ clearance² +
-    ℓ_max²/4 therefore misses; only the other segments of the columns in between get the exact test.
+    The same result as :func:`path_length` and :func:`bottles_knocked` on the same vertices (lengths to rounding;
+    hits exactly: each is either certain from a vertex, or decided by :func:`polyline_distance`'s own float64
+    arithmetic). Per bottle c: the nearest vertex first; clearly inside the clearance (by a margin far above
+    rounding) is a hit. Otherwise, where the nearest point q of a segment is inside it, the segment is
+    perpendicular to c − q, so for the end e nearer to q (|q − e| ≤ ℓ/2) |c − q|² = |c − e|² − |q − e|² ≥
+    |c − e|² − ℓ_max²/4. A segment whose two ends are both at d² ≥ clearance² + ℓ_max²/4 therefore misses; only
+    the other segments of the columns in between get the exact test. A bottle coordinate that is exactly 0 is
+    not subtracted (:func:`wamrt.learning.batch.evaluate_params` passes coordinates relative to a bottle).
     """
+    pending = Pending()
+    m = coords.shape[2]
+    bottles = np.asarray(bottles, dtype=float).reshape(-1, 2)
+    length, hits = terms_pending(coords, bottles, clearance, work, pending)
+    hits += pending.hits(clearance, m, max(len(bottles), 1))
+    return length, hits
+
+
+def terms_pending(
+    coords: np.ndarray,
+    bottles: np.ndarray,
+    clearance: float,
+    work: np.ndarray | None,
+    pending: Pending,
+    first_key: int = 0,
+    key_stride: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`terms_time_major` with the exact tests left in *pending*: the hits returned are the certain ones;
+    a pending segment of column j and bottle b (index into *bottles*) that hits adds one to column j, under the
+    key ``first_key + j·key_stride + b`` (``key_stride`` default: the number of bottles)."""
     d, n, m = coords.shape
+    dt = coords.dtype
     x, y = coords[0], coords[1]
-    if work is None or work.dtype != coords.dtype or work.shape[1] < n or work.shape[2] < m:
-        work = scratch(n, m, coords.dtype)
-    seg, tmp, dx2, d2 = work[0, : n - 1, :m], work[1, : n - 1, :m], work[2, :n, :m], work[3, :n, :m]
+    bottles = np.asarray(bottles, dtype=float).reshape(-1, 2)
+    stride = len(bottles) if key_stride is None else key_stride
+    hits = np.zeros(m, dtype=np.int64)
+    if n < 2:  # one vertex: its distance (polyline_distance's special case)
+        p = coords[:2, 0].astype(np.float64).T
+        for c in bottles:
+            hits += np.linalg.norm(p - c, axis=-1) < clearance
+        return np.zeros(m), hits
+    if work is None or work.dtype != dt or work.shape[0] < 4 or work.shape[1] < n or work.shape[2] < m:
+        work = scratch(n, m, dt)
+    seg, tmp, sq, d2 = work[0, : n - 1, :m], work[1, : n - 1, :m], work[2, :n, :m], work[3, :n, :m]
     np.subtract(x[1:], x[:-1], out=seg)
     np.multiply(seg, seg, out=seg)
     for k in range(1, d):
@@ -129,27 +187,45 @@ def terms_time_major(
         np.add(seg, tmp, out=seg)
     longest2 = seg.max(axis=0)
     np.sqrt(seg, out=seg)
-    length = seg.sum(axis=0).astype(np.float64)
-    hits = np.zeros(m, dtype=np.int64)
+    length = seg.sum(axis=0, dtype=np.float64) if dt == np.float64 else seg.sum(axis=0).astype(np.float64)
+    if not len(bottles):
+        return length, hits
+    margin = MARGIN[np.dtype(dt)]
     c2 = clearance * clearance
-    far2 = c2 + 0.25 * longest2.astype(np.float64)
+    sure2 = dt.type(c2 * (1.0 - 2.0 * margin))  # a vertex nearer than this is inside whatever the rounding
+    # both ends beyond clearance² + ℓ_max²/4: the segment misses (above), bound rounded outwards
+    far2 = (dt.type(c2) + dt.type(0.25) * longest2) * dt.type(1.0 + 2.0 * margin)
     last_cx = None
-    for c in np.asarray(bottles, dtype=float).reshape(-1, 2):
+    for b, c in enumerate(bottles):
         if c[0] != last_cx:  # bottles in a row along y share (x − c_x)²
-            np.subtract(x, coords.dtype.type(c[0]), out=dx2)
-            np.multiply(dx2, dx2, out=dx2)
+            if c[0] == 0.0:
+                np.multiply(x, x, out=sq)
+            else:
+                np.subtract(x, dt.type(c[0]), out=sq)
+                np.multiply(sq, sq, out=sq)
             last_cx = c[0]
-        np.subtract(y, coords.dtype.type(c[1]), out=d2)
-        np.multiply(d2, d2, out=d2)
-        np.add(d2, dx2, out=d2)
-        near2 = d2.min(axis=0).astype(np.float64)
-        hit = near2 < c2
-        maybe = np.flatnonzero(~hit & (near2 < far2))
+        if c[1] == 0.0:
+            np.multiply(y, y, out=d2)
+        else:
+            np.subtract(y, dt.type(c[1]), out=d2)
+            np.multiply(d2, d2, out=d2)
+        np.add(d2, sq, out=d2)
+        near2 = d2.min(axis=0)
+        hit = near2 < sure2
+        live = near2 < far2
+        live &= ~hit
+        maybe = np.flatnonzero(live)
         if maybe.size:
             # only segments with an end inside the same bound can come within the clearance: test those pairs
-            near = d2[:, maybe] < far2[maybe].astype(coords.dtype)
-            i, j = np.nonzero(near[:-1] | near[1:])
-            col = maybe[j]
-            hit[col[_pair_hits(x, y, i, col, c, c2)]] = True
+            if 8 * maybe.size > m:  # many columns (a collapsed search hugging a bottle): one dense pass is cheaper
+                near = d2 < far2
+                pair = near[:-1] | near[1:]
+                pair &= live
+                i, col = np.nonzero(pair)
+            else:
+                near = d2[:, maybe] < far2[maybe]
+                i, j = np.nonzero(near[:-1] | near[1:])
+                col = maybe[j]
+            pending.add(first_key + col * stride + b, x, y, i, col, c)
         hits += hit
     return length, hits
