@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import os
 import threading
 import time
@@ -46,6 +47,7 @@ from wamrt.drivers.wam.puckbus import PuckBus
 from wamrt.drivers.wam.startup import StartupConfig, start_up
 from wamrt.errors import WamrtError
 from wamrt.messages import PendantAction, PendantCommand, SafetyStatus
+from wamrt.progress import Progress
 
 from .common import host_line, host_record, write_json
 from .emulator import emulator_process, process_cpu_seconds
@@ -166,7 +168,12 @@ def run_loop(
     try:
         pendant("activate")
         emu0, wall0 = (process_cpu_seconds(emulator_pid) if emulator_pid else 0.0), time.monotonic()
-        threading.Event().wait(seconds)  # this thread idles; the loop runs in its own
+        bar = Progress(math.ceil(seconds), "holding the arm", "s", every_s=10.0)
+        end, pause = wall0 + seconds, threading.Event()
+        while (left := end - time.monotonic()) > 0:  # this thread idles (a wake a second); the loop runs in its own
+            pause.wait(min(1.0, left))
+            bar.step()
+        bar.done()
         safety = loop.safety.name
         emu_share = ((process_cpu_seconds(emulator_pid) - emu0) / (time.monotonic() - wall0)) if emulator_pid else None
     finally:

@@ -218,7 +218,7 @@ def _novice_users(task: Task, sims: int, seed: int, trials: int, tag: int) -> li
 
 FIG10_AL_ROLLOUTS = (20, 100, 1000)
 FIG10_HGAL_TRIALS = (1, 5)
-FIG10_USERS = 20
+FIG10_USERS = 20  # novice users for the HGL levels and HGAL curves, and simulations for the AL curves
 
 
 def fig10(args: argparse.Namespace) -> dict[str, Any]:
@@ -238,7 +238,7 @@ def fig10(args: argparse.Namespace) -> dict[str, Any]:
             task = task_by_name(name)
             people = _novice_users(task, users, args.seed, max(TABLE1_TRIALS), 10)
             al_curves = {
-                k: al(task, v.al_config(k, args.updates), np.random.default_rng([args.seed, 11, k]), args.sims)
+                k: al(task, v.al_config(k, args.updates), np.random.default_rng([args.seed, 11, k]), users)
                 .curve.mean(axis=0)
                 .tolist()
                 for k in ks
@@ -275,7 +275,7 @@ def fig10(args: argparse.Namespace) -> dict[str, Any]:
         "figure": 10,
         "variants": _variants_doc(chosen),
         "users": users,
-        "sims": args.sims,
+        "sims": users,  # the AL curves' simulations: a mean curve needs no more (Tables 2 and 3 run --sims)
         "al_rollouts": ks,
         "hgal": {"trials": list(FIG10_HGAL_TRIALS), "rollouts": 20, "updates": args.updates},
         "curves": curves,

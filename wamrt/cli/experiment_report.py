@@ -116,7 +116,11 @@ def conclusions(docs: dict[str, dict[str, Any]]) -> list[Verdict]:
             )
             reasons = []
             if not most:
-                reasons.append("AL reaches the success with fewer rollouts than HGAL")
+                reasons.append(
+                    f"AL reaches {SUCCESS:.0f} % after {al_cost:.0f} rollouts (the paper's AL needed K = 50 × 100 = "
+                    f"5000 on the single task, 1000 × 100 on the dual), fewer than HGAL's {hgal_cost}: this AL "
+                    "explores the task far better than the paper's did"
+                )
             if not lowest:
                 reasons.append(
                     "AL's final reward is not the lowest: its trajectories hug the bottles (a short path), while the "
