@@ -178,3 +178,32 @@ def test_distinct_endpoints_and_buses_pass() -> None:
             ],
         }
     )
+
+
+def test_config_check_notes_the_files_this_machine_lacks(tmp_path: Path) -> None:
+    there = tmp_path / "user.oni"
+    there.write_bytes(b"")
+    cfg = tmp_path / "site.toml"
+    cfg.write_text(
+        f"""
+[[nodes]]
+name = "replay"
+kind = "skeleton"
+backend = "jsonl"
+options.source = {{ file = "{tmp_path / "nope.jsonl"}" }}
+options.record = "{tmp_path / "no-dir" / "frames.jsonl"}"
+
+[[nodes]]
+name = "user"
+kind = "skeleton"
+backend = "oni"
+options.source = {{ file = "{there}" }}
+"""
+    )
+    r = subprocess.run([sys.executable, "-m", "wamrt", "config", "check", str(cfg)], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.strip() == f"{cfg}: ok"  # notes, not errors: a config may be for elsewhere
+    notes = r.stderr.strip().splitlines()
+    assert notes == [
+        f"{cfg}: note: $.nodes[0].options.record: the directory '{tmp_path / 'no-dir'}' does not exist on this machine",
+        f"{cfg}: note: $.nodes[0].options.source.file: '{tmp_path / 'nope.jsonl'}' is not a file on this machine",
+    ]

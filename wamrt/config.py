@@ -240,6 +240,26 @@ def _config_file_errors(path: str | None) -> list[str]:
     return []
 
 
+def missing_files(cfg: Config) -> list[str]:
+    """Notes on the files a node's options name (a source's ``file``, a ``record`` target's directory) that this
+    machine does not have: ``wamrt config check`` says so, but they are not errors, since a config is often
+    written on one machine for another (the node itself fails with the path when it starts)."""
+    notes = []
+    for i, node in enumerate(cfg.nodes):
+        tables = [("options", node.options)] + [
+            (f"options.{k}", v) for k, v in node.options.items() if isinstance(v, dict)
+        ]
+        for where, table in tables:
+            name = table.get("file")
+            if isinstance(name, str) and not os.path.isfile(os.path.expanduser(name)):
+                notes.append(f"$.nodes[{i}].{where}.file: {name!r} is not a file on this machine")
+            target = table.get("record")
+            parent = os.path.dirname(os.path.expanduser(target)) if isinstance(target, str) else ""
+            if parent and not os.path.isdir(parent):
+                notes.append(f"$.nodes[{i}].{where}.record: the directory {parent!r} does not exist on this machine")
+    return notes
+
+
 def unchecked_kinds(cfg: Config) -> list[str]:
     """The ``[[nodes]]`` whose kind a check without *import_plugins* did not import, so whose class and options it
     did not check (one line each, for ``wamrt config check`` to say so)."""

@@ -7,7 +7,7 @@ import sys
 
 import msgspec
 
-from wamrt.config import load_config, unchecked_kinds
+from wamrt.config import load_config, missing_files, unchecked_kinds
 from wamrt.errors import ConfigError
 
 from .common import DEPLOYED_CONFIG, config_path, host, load
@@ -38,7 +38,7 @@ def cmd_config_check(args: argparse.Namespace) -> int:
         for problem in err.problems:
             print(one_line(f"{err.source}: {problem}"), file=sys.stderr)
         return 1
-    for note in unchecked_kinds(cfg):
+    for note in [*unchecked_kinds(cfg), *missing_files(cfg)]:
         print(f"{args.file}: note: {note}", file=sys.stderr)
     print(f"{args.file}: ok")
     return 0
