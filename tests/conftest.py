@@ -228,3 +228,11 @@ def small_fs(tmp_path: Path) -> Iterator[SmallFilesystem]:
         yield SmallFilesystem(mnt)
     finally:
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Compile the learners' numba kernels once (about 14 s on a fresh checkout, then on-disk cache loads of
+    about 2 s), so no test's first experiment spends its time limit compiling."""
+    from wamrt.learning.experiments import warm_up
+
+    warm_up()

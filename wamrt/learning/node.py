@@ -29,7 +29,7 @@ from wamrt import keys
 from wamrt.bus import Request
 from wamrt.errors import WamrtError
 from wamrt.learning.options import LearnerOptions
-from wamrt.learning.worker import exit_with_parent, learn
+from wamrt.learning.worker import learn, start_worker
 from wamrt.messages import (
     LearnProgress,
     LearnRequest,
@@ -67,7 +67,7 @@ class LearnerNode(Node[LearnerOptions]):
         if self.pool is None:
             spawn = multiprocessing.get_context("spawn")
             self.pool = concurrent.futures.ProcessPoolExecutor(
-                self.ctx.options.workers, mp_context=spawn, initializer=exit_with_parent
+                self.ctx.options.workers, mp_context=spawn, initializer=start_worker
             )
         return self.pool
 

@@ -29,6 +29,14 @@ from wamrt.task import Task
 from wamrt.task import task as task_by_name
 
 
+def start_worker() -> None:
+    """A learner worker's initializer: the numpy paths (``WAMRT_NO_JIT``; a learn request is one HGL or one
+    20 × 100 AL, well under a second without numba, and the deployed units forbid its code generation anyway,
+    so every rig runs the same code), and exit with the daemon (:func:`exit_with_parent`)."""
+    os.environ["WAMRT_NO_JIT"] = "1"
+    exit_with_parent()
+
+
 def exit_with_parent(poll_s: float = 1.0) -> None:
     """A worker process's initializer: exit as soon as the daemon that started it is gone (SIGKILL, a crash),
     instead of living on as an orphan; a worker blocked on its job queue would otherwise never notice."""

@@ -405,9 +405,17 @@ def line_frame(arm_task: ArmTask, side: int | None = None) -> tuple[np.ndarray, 
 
 
 def build_steering(
-    arm_task: ArmTask, start: np.ndarray, intent: PathIntent, skill: Skill, settle_s: float, side: int | None = None
+    arm_task: ArmTask,
+    start: np.ndarray,
+    intent: PathIntent,
+    skill: Skill,
+    settle_s: float,
+    side: int | None = None,
+    legs_s: np.ndarray | None = None,
 ) -> Steering:
-    """The detour from *start* (the tool at the cut) around the bottles still ahead, back to the line."""
+    """The detour from *start* (the tool at the cut) around the bottles still ahead, back to the line.
+
+    *legs_s*: the primary sub-movements' durations, when both hands move together (:func:`together`)."""
     origin, u, n = line_frame(arm_task, side)
     start = np.asarray(start, dtype=float)
     a_c = float((start - origin) @ u)
@@ -443,6 +451,8 @@ def build_steering(
     k = len(legs)
     dist = np.linalg.norm(legs, axis=1)
     dur = np.maximum(0.35, (0.25 + dist / skill.speed_mps) * intent.pace[:k])
+    if legs_s is not None and len(legs_s) == k:
+        dur = np.asarray(legs_s, dtype=float)
     onsets = np.concatenate([[0.0], np.cumsum(dur[:-1] - np.minimum(skill.blend_s, 0.5 * dur[:-1]))])
     if intent.hesitate_s > 0.0 and k > 1:  # a pause before crossing (S) or before the last leg
         onsets[min(2, k - 1) :] += intent.hesitate_s
@@ -460,6 +470,23 @@ def build_steering(
         tremor_phase=intent.tremor_phase,
         vias=vias,
     )
+
+
+def together(
+    arms: list[ArmTask], starts: list[np.ndarray], intents: list[PathIntent], skill: Skill, settle_s: float
+) -> list[Steering]:
+    """Every arm's steering, both hands moving together: each sub-movement takes, for every arm, the longest
+    of the arms' own durations for it (one person steers both tools in step, so their S's stay mirror images
+    in time as well; the dual task). A single arm keeps its own timing."""
+    own = [build_steering(a, p, i, skill, settle_s) for a, p, i in zip(arms, starts, intents, strict=True)]
+    legs = [len(st.vias) for st in own]
+    if len(own) < 2 or len(set(legs)) != 1:
+        return own
+    k = legs[0]
+    longest = np.max([st.durations[:k] for st in own], axis=0)
+    return [
+        build_steering(a, p, i, skill, settle_s, legs_s=longest) for a, p, i in zip(arms, starts, intents, strict=True)
+    ]
 
 
 # -- the intervention ------------------------------------------------------------------------------
@@ -530,10 +557,13 @@ def plan_task(
     trigger = min(math.floor(t_trigger * rate + 1e-9), n - 1)
     cut = min(math.floor((t_trigger + timing.detect_delay_s(hold_s)) * rate + 1e-9), n - 1)
     sides = sides or {}
-    steerings = [
-        build_steering(a, line[cut], intent, skill, timing.settle_s, sides.get(a.arm))
-        for a, line, intent in zip(task.arms, lines, intents, strict=True)
-    ]
+    if sides:
+        steerings = [
+            build_steering(a, line[cut], intent, skill, timing.settle_s, sides.get(a.arm))
+            for a, line, intent in zip(task.arms, lines, intents, strict=True)
+        ]
+    else:
+        steerings = together(list(task.arms), [line[cut] for line in lines], intents, skill, timing.settle_s)
     motion = max(s.motion_s for s in steerings)
     tl = timeline(timing, decide / rate, motion, hold_s)
     t = follow_samples(tl.release_start + timing.detect_delay_s(hold_s) - tl.follow, rate)

@@ -30,12 +30,12 @@ from wamrt.backends.user.model import (
     Timeline,
     Timing,
     as_skill,
-    build_steering,
     draw_orientation,
     draw_path,
     draw_timing,
     min_jerk,
     timeline,
+    together,
     tremor,
 )
 from wamrt.drivers.skeleton.tracker import RaiseDetector
@@ -226,13 +226,15 @@ class SyntheticUser:
         assert tl is not None
         rate = self.task.rate_hz
         t_gesture = tl.raise_start + self.timing.detect_delay_s(self.hold_s)
-        steering: dict[str, Steering] = {}
+        starts = []
         for a in self.task.arms:
             if a.arm in self._observed:
-                start = self._observed[a.arm][1]
+                starts.append(self._observed[a.arm][1])
             else:
-                start = a.line(self.task.n_points)[min(int(t_gesture * rate), self.task.n_points - 1)]
-            steering[a.arm] = build_steering(a, start, self.intents[a.arm], self.skill, self.timing.settle_s)
+                starts.append(a.line(self.task.n_points)[min(int(t_gesture * rate), self.task.n_points - 1)])
+        intents = [self.intents[a.arm] for a in self.task.arms]
+        steerings = together(list(self.task.arms), starts, intents, self.skill, self.timing.settle_s)
+        steering: dict[str, Steering] = {a.arm: st for a, st in zip(self.task.arms, steerings, strict=True)}
         self.steering = steering
         motion = max(s.motion_s for s in steering.values())
         self.timeline = timeline(self.timing, tl.decide, motion, self.hold_s)
@@ -322,6 +324,8 @@ class SyntheticUser:
                 if t < tl.follow:
                     tools = {}
                 shift = SWAY * 0.5 * (d_right + d_left) * np.array([1.0, 0.0, 1.0])
+                # pulling a hand back (camera +z), the user steps back with it: no hand comes nearer the body
+                shift[2] = max(shift[2], float(d_right[2]), float(d_left[2]))
                 right = hand_key("wheel", 1.0, root_p) + d_right
                 left = hand_key("wheel", -1.0, root_p) + d_left
                 root = root + shift
