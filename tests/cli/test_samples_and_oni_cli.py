@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from wamrt.cli import main
+from wamrt.messages import TrajectoryArm, TrajectoryRecord
 from wamrt.sample import Sample
 from wamrt.task import SINGLE
 from wamrt.trajectories.store import TrajectoryStore, record_from_sample
@@ -54,6 +55,18 @@ def test_samples_show_plot_draws_the_record(tmp_path: Path, capsys: pytest.Captu
         assert im.format == "PNG" and im.width > 300 and im.height > 200
         colours = im.convert("RGB").getcolors(maxcolors=1 << 20) or []
     assert len(colours) > 20  # a drawing, not a blank page
+    line = np.column_stack([SINGLE.arm("arm1").line(), np.full(100, 0.15)]).round(6).tolist()
+    learned = TrajectoryRecord(
+        id="learned-20261217T000000Z-abcdef",
+        kind="learned",
+        source="learned",
+        task="single",
+        created=1.0,
+        arms={"arm1": TrajectoryArm(points=line)},
+        method="HGL",
+    )
+    TrajectoryStore(tmp_path).save(learned)  # a learned trajectory, as the learner stores it: no original
+    assert main(["samples", "show", learned.id, "--store", str(tmp_path), "--plot", str(tmp_path / "l.png")]) == 0
     assert main(["samples", "show", rid, "--store", str(tmp_path), "--plot", str(png.parent)]) == 2  # a directory
     err = capsys.readouterr().err
     assert err.startswith("wamrt: error: ") and len(err.strip().splitlines()) == 1

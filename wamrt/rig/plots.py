@@ -48,10 +48,14 @@ def record_view(rec: TrajectoryRecord, path: Path, t: Task = SINGLE) -> Path:
     fig, axes = plt.subplots(1, len(arms), figsize=(6 * len(arms), 4.5), squeeze=False)
     for a, ax in zip(arms, axes[0], strict=True):
         r = rec.arms[a.arm]
-        o, p = np.asarray(r.original), np.asarray(r.points)
-        ax.plot(o[:, 1], o[:, 0], "k:", label="original")
+        o, p = np.asarray(r.original, dtype=float), np.asarray(r.points, dtype=float)
+        if o.ndim == 2 and len(o):  # a learned or nominal trajectory has no original of its own
+            ax.plot(o[:, 1], o[:, 0], "k:", label="original")
+        else:
+            line = a.line()
+            ax.plot(line[:, 1], line[:, 0], "k:", label="nominal line")
         ax.plot(p[:, 1], p[:, 0], color="0.4", lw=1.5, label="trajectory")
-        if r.cut is not None and r.connect is not None:
+        if r.cut is not None and r.connect is not None and o.ndim == 2 and len(o):
             end = len(p) - (len(o) - r.connect)
             g = p[r.cut : end + 1]
             ax.plot(g[:, 1], g[:, 0], color="tab:blue", lw=2.5, label="guided by the user")
