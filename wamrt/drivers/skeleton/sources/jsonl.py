@@ -36,7 +36,43 @@ def _check_stamps(items: list[SkeletonFrame | GestureEvent], last_frame: float, 
         latest = max(latest, item.stamp)
 
 
-class JsonlSource(SkeletonSource):
+class TimedPlayback(SkeletonSource):
+    """Plays ``items`` (frames and gestures) at ``times`` (s from the first, in play order) scaled by ``speed``,
+    looping after ``duration`` plus one frame period when ``loop``; each item's ``source`` becomes
+    ``source_id``. The recorded sources set those five and call :meth:`start`."""
+
+    items: list[SkeletonFrame | GestureEvent]
+    times: list[float]
+    duration: float
+    rate_hz: float
+    source_id: str
+    loop: bool = False
+    speed: float = 1.0
+
+    def start(self) -> None:
+        self._i = 0
+        self._offset = 0.0
+
+    def step(self, t: float) -> Step:
+        now = t * self.speed - self._offset
+        frame, events = None, []
+        # Every frame is played (one per step: a late step catches up on the next, nothing is dropped).
+        while frame is None and self._i < len(self.items) and self.times[self._i] <= now + 1e-6:
+            item = self.items[self._i]
+            self._i += 1
+            if isinstance(item, GestureEvent):
+                events.append(msgspec.structs.replace(item, source=self.source_id))
+            else:
+                frame = msgspec.structs.replace(item, source=self.source_id)
+        if self._i >= len(self.items):
+            if self.loop:
+                self._i, self._offset = 0, self._offset + self.duration + 1.0 / self.rate_hz
+            else:
+                self.finished = True
+        return frame, events
+
+
+class JsonlSource(TimedPlayback):
     name = "jsonl"
     Options = JsonlOptions
 
@@ -51,23 +87,5 @@ class JsonlSource(SkeletonSource):
         self.rate_hz = min((len(frames) - 1) / self.duration, MAX_RATE_HZ) if self.duration > 0 else 30.0
         self.loop, self.speed = options.loop, options.speed
         self.source_id = f"jsonl:{options.file}"
-        self._i = 0
-        self._offset = 0.0
-
-    def step(self, t: float) -> Step:
-        now = self.t0 + t * self.speed - self._offset
-        frame, events = None, []
-        # Every frame is played (one per step: a late step catches up on the next, nothing is dropped).
-        while frame is None and self._i < len(self.items) and self.items[self._i].stamp <= now + 1e-6:
-            item = self.items[self._i]
-            self._i += 1
-            if isinstance(item, GestureEvent):
-                events.append(msgspec.structs.replace(item, source=self.source_id))
-            else:
-                frame = msgspec.structs.replace(item, source=self.source_id)
-        if self._i >= len(self.items):
-            if self.loop:
-                self._i, self._offset = 0, self._offset + self.duration + 1.0 / self.rate_hz
-            else:
-                self.finished = True
-        return frame, events
+        self.times = [item.stamp - self.t0 for item in self.items]
+        self.start()

@@ -12,19 +12,16 @@ from __future__ import annotations
 
 import logging
 
-import msgspec
-
 from wamrt.drivers.skeleton.options import McapOptions
-from wamrt.drivers.skeleton.source import SkeletonSource, Step
+from wamrt.drivers.skeleton.sources.jsonl import MAX_RATE_HZ, TimedPlayback
 from wamrt.errors import WamrtError
 from wamrt.messages import GestureEvent, SkeletonFrame, type_name
 
 log = logging.getLogger("wamrt.skeleton")
-MAX_RATE_HZ = 1000.0  # frames closer than 1 ms are played 1 ms apart (as the jsonl source)
 _WANTED = {type_name(SkeletonFrame), type_name(GestureEvent)}
 
 
-class McapSource(SkeletonSource):
+class McapSource(TimedPlayback):
     name = "mcap"
     Options = McapOptions
 
@@ -64,23 +61,4 @@ class McapSource(SkeletonSource):
         self.loop, self.speed = options.loop, options.speed
         self.source_id = f"mcap:{options.file}"
         self.skipped = bad
-        self._i = 0
-        self._offset = 0.0
-
-    def step(self, t: float) -> Step:
-        now = t * self.speed - self._offset
-        frame, events = None, []
-        # Every frame is played (one per step: a late step catches up on the next, nothing is dropped).
-        while frame is None and self._i < len(self.items) and self.times[self._i] <= now + 1e-6:
-            item = self.items[self._i]
-            self._i += 1
-            if isinstance(item, GestureEvent):
-                events.append(msgspec.structs.replace(item, source=self.source_id))
-            else:
-                frame = msgspec.structs.replace(item, source=self.source_id)
-        if self._i >= len(self.items):
-            if self.loop:
-                self._i, self._offset = 0, self._offset + self.duration + 1.0 / self.rate_hz
-            else:
-                self.finished = True
-        return frame, events
+        self.start()
