@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from wamrt.learning import reps
-from wamrt.learning.al import ALConfig, al, al_reference, hgal, hgal_init
+from wamrt.learning.al import ALConfig, _cholesky, al, al_reference, hgal, hgal_init
 from wamrt.learning.batch import params_of, task_model
 from wamrt.learning.experiments import synthetic_samples, user_samples
 from wamrt.learning.hgl import hgl, merge
@@ -122,3 +122,21 @@ def test_hgal_from_one_sample_explores_with_sigma0():
     _, res = hgal(SINGLE, one, ALConfig(rollouts=8, updates=3, floor=0.0, unbiased=False, sigma0=0.03), rng=0, sims=2)
     assert not np.allclose(res.mean[0], mean)  # it moved: there was exploration
     assert reps.regularise(np.zeros((2, 2)), 0.0)[0, 0] == pytest.approx(1e-10)  # the only addition without a floor
+
+
+def test_a_collapsed_covariance_gets_an_eigen_factor_and_only_it():
+    """A batch where one Σ is not positive definite: that one is factored by its clipped eigen-decomposition, the
+    others keep their Cholesky factor (one bad simulation must not change how the others sample)."""
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=(3, 6, 6))
+    cov = a @ a.transpose(0, 2, 1) + 0.1 * np.eye(6)
+    v = rng.normal(size=6)
+    cov[1] = np.outer(v, v) - 1e-9 * np.eye(6)  # rank one, slightly indefinite: Cholesky fails
+    with pytest.raises(np.linalg.LinAlgError):
+        np.linalg.cholesky(cov[1])
+    factor = _cholesky(cov)
+    for i in (0, 2):
+        np.testing.assert_array_equal(factor[i], np.linalg.cholesky(cov[i]))
+    w, vec = np.linalg.eigh(cov[1])
+    clipped = (vec * np.maximum(w, 1e-12)) @ vec.T
+    np.testing.assert_allclose(factor[1] @ factor[1].T, clipped, atol=1e-12)

@@ -14,6 +14,7 @@ from wamrt.learning.batch import (
     task_model,
     trajectories,
 )
+from wamrt.learning.normals import standard_normal_f32
 from wamrt.learning.reward import bottles_knocked, evaluate, path_length
 from wamrt.task import DUAL, SINGLE
 
@@ -44,10 +45,11 @@ def test_initial_mean_is_the_straight_line():
     assert evaluate_params(model, initial_mean(model)[:, None])[1][0] == 2
 
 
-def test_box_muller_normals():
+def test_float32_normals_are_the_inverse_cdf_ones():
     a = standard_normal(np.random.default_rng(1), (4, 50_001), np.float32)
     b = standard_normal(np.random.default_rng(1), (4, 50_001), np.float32)
     np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(a, standard_normal_f32(np.random.default_rng(1), (4, 50_001)))
     assert a.dtype == np.float32 and a.shape == (4, 50_001)
     assert abs(a.mean()) < 0.01 and abs(a.std() - 1) < 0.01
     assert abs((a > 1.96).mean() - 0.025) < 0.002

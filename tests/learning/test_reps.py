@@ -84,6 +84,21 @@ def test_batch_solver_matches_scalar_solver():
             np.testing.assert_allclose(got.p[idx], ref.p, atol=1e-7)
 
 
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_a_starting_eta_reaches_the_same_root(engine):
+    """AL's warm start: from the previous update's η (or a useless one: NaN, ≤ 0, huge) the weights are the
+    cold start's to the solver's tolerance, and KL = ε still holds."""
+    rng = np.random.default_rng(6)
+    batch = -rng.gamma(2.0, 0.05, (6, 200)) - (rng.random((6, 200)) < 0.3)
+    cold = weights_batch(batch, 0.75, engine=engine)
+    near = cold.eta * rng.uniform(0.7, 1.4, 6)
+    for start in (near, np.array([np.nan, -1.0, 0.0, 1e300, np.inf, near[5]])):
+        warm = weights_batch(batch, 0.75, engine=engine, start=start)
+        np.testing.assert_allclose(warm.kl, 0.75, atol=1e-9)
+        np.testing.assert_allclose(warm.p, cold.p, rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose(warm.eta, cold.eta, rtol=1e-6)
+
+
 def test_inputs_are_not_mutated(returns):
     before = returns.copy()
     weights(returns, 0.5)

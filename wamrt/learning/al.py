@@ -96,6 +96,8 @@ def _cholesky(cov: np.ndarray) -> np.ndarray:
     try:
         return np.linalg.cholesky(cov)
     except np.linalg.LinAlgError:
+        if cov.ndim > 2:  # the eigen-factor only for the matrices that are not PD (the rest keep Cholesky's)
+            return np.stack([_cholesky(c) for c in cov.reshape(-1, *cov.shape[-2:])]).reshape(cov.shape)
         w, v = np.linalg.eigh(cov)
         return v * np.sqrt(np.maximum(w, 1e-12))[..., None, :]
 
@@ -125,6 +127,7 @@ def al(
     curve = np.empty((s, u_max + 1))
     rollout_reward = np.empty((s, u_max))
     curve[:, 0], knocked = evaluate_params(model, mu.T)
+    eta = np.full(s, np.nan)  # each simulation's REPS temperature in the last update (none yet)
     blk = max(1, min(s, BLOCK_COLUMNS // k))  # simulations per block: keeps the (D, blk·K) arrays in cache
     for u in range(u_max):
         for b0 in range(0, s, blk):
@@ -134,7 +137,8 @@ def al(
             eps = standard_normal(rng, (n, k, d), dtype)
             theta = mu[b].astype(dtype)[:, None, :] + eps @ chol_t  # θ_k ~ N(μ, Σ), one per row: (n, K, D)
             rewards = evaluate_rows(model, theta.reshape(n * k, d))[0].reshape(n, k)  # eq. 5
-            w = reps.weights_batch(rewards, config.epsilon)  # eq. 3
+            w = reps.weights_batch(rewards, config.epsilon, start=eta[b])  # eq. 3, from the last update's η
+            eta[b] = w.eta
             mu[b], sigma[b] = reps.weighted_ml(theta, w.p, config.unbiased)
             sigma[b] = reps.regularise(sigma[b], config.floor)
             rollout_reward[b, u] = rewards.mean(axis=1)

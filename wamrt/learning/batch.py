@@ -30,6 +30,7 @@ from wamrt.task import Task
 
 from . import jit
 from .dmp import DMP, RolloutMap, fit, resample, rollout, rollout_map
+from .normals import standard_normal_f32
 from .reward import MARGIN, Pending, scratch, terms_pending
 
 DIMS = 2  # table-plane coordinates per arm
@@ -130,27 +131,15 @@ def _build(task: Task, dmp: DMP) -> TaskModel:
 
 
 def standard_normal(rng: np.random.Generator, shape: tuple[int, ...], dtype: DTypeLike = np.float64) -> np.ndarray:
-    """Standard normal samples; float32 by Box–Muller from uniforms (about 3× faster than numpy's sampler)."""
+    """Standard normal samples: float64 by numpy's sampler, float32 by the inverse normal CDF of one 32-bit
+    uniform each (:func:`wamrt.learning.normals.standard_normal_f32`, compiled where numba runs, the same
+    numbers either way)."""
     dtype = np.dtype(dtype)
     if dtype == np.float64:
         return rng.standard_normal(shape, dtype=np.float64)
     if dtype != np.float32:
         raise TypeError(f"Unsupported dtype {dtype!r} for standard_normal")  # as numpy's own sampler
-    n = int(np.prod(shape))
-    half = (n + 1) // 2
-    u = rng.random(2 * half, dtype=np.float32)
-    r, a = u[:half], u[half:]
-    np.subtract(np.float32(1.0), r, out=r)  # (0, 1]
-    np.log(r, out=r)
-    np.multiply(r, np.float32(-2.0), out=r)
-    np.sqrt(r, out=r)
-    np.multiply(a, np.float32(2.0 * np.pi), out=a)
-    out = np.empty(2 * half, dtype=np.float32)
-    np.cos(a, out=out[:half])
-    np.sin(a, out=out[half:])
-    out[:half] *= r
-    out[half:] *= r
-    return out[:n].reshape(shape)
+    return standard_normal_f32(rng, shape)
 
 
 def rollouts_time_major(model: TaskModel, theta: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -201,8 +190,10 @@ def evaluate_params(
     if engine != "numpy":
         kernel = _compiled()
         if kernel is not None:
-            # columns as rows: a transposed view (the kernel reads it in place), blocks copied to rows
+            # columns as rows, copied: the kernel reads a row's parameters side by side (a transposed view
+            # would put each of them on its own page, which costs a wide θ twice as much)
             rows = theta.T if theta.ndim == 2 else theta.transpose(0, 2, 1).reshape(-1, theta.shape[1])
+            rows = np.ascontiguousarray(rows)
             return _evaluate_compiled(model, rows, kernel)
         if engine == "numba":
             raise RuntimeError("evaluate_params(engine='numba'): numba is not installed")
@@ -269,16 +260,51 @@ def _exact_loop(x0, y0, x1, y1, cx, cy, clearance):
     return np.sqrt(ex * ex + ey * ey) < clearance
 
 
+def _rollout_loop(theta, j, aug_t, c, x):
+    """Coordinate c of row j of θ (M, D) rolled out into x (T,): the unforced response (relative to the arm's
+    first bottle) plus each parameter's response in turn, x_t = ((r_t + θ_0 b_0t) + θ_1 b_1t) + … (the linear
+    map of :mod:`.dmp`), five parameters per pass over x: the sums of one pass per parameter, in the same order,
+    with a fifth of the loads and stores."""
+    p = aug_t.shape[1] - 1
+    t_n = aug_t.shape[2]
+    ft = aug_t.dtype.type
+    for t in range(t_n):
+        x[t] = aug_t[c, p, t]
+    first = c * p
+    q = 0
+    while q + 5 <= p:
+        w0 = ft(theta[j, first + q])
+        w1 = ft(theta[j, first + q + 1])
+        w2 = ft(theta[j, first + q + 2])
+        w3 = ft(theta[j, first + q + 3])
+        w4 = ft(theta[j, first + q + 4])
+        for t in range(t_n):  # evaluated left to right: the order of five single passes
+            x[t] = (
+                x[t]
+                + w0 * aug_t[c, q, t]
+                + w1 * aug_t[c, q + 1, t]
+                + w2 * aug_t[c, q + 2, t]
+                + w3 * aug_t[c, q + 3, t]
+                + w4 * aug_t[c, q + 4, t]
+            )
+        q += 5
+    while q < p:
+        w = ft(theta[j, first + q])
+        for t in range(t_n):
+            x[t] += w * aug_t[c, q, t]
+        q += 1
+
+
 def _kernel_loop(theta, aug_t, shifted, n_bottles, clearance, sure2, widen, out_len, out_hits, out_bad):
     """Path length and bottles knocked of the rows of θ (M, D) (one parameter vector each) → out_*[j]; out_bad
     marks a column whose length is not finite (left to the numpy path). The bounds are terms_time_major's."""
     m_cols = theta.shape[0]
-    n_coords, p1, t_n = aug_t.shape
-    p = p1 - 1
+    n_coords, _, t_n = aug_t.shape
     ft = aug_t.dtype.type
     x = np.empty(t_n, aug_t.dtype)
     y = np.empty(t_n, aug_t.dtype)
     s2 = np.empty(t_n - 1, aug_t.dtype)
+    seg = np.empty(t_n - 1, aug_t.dtype)
     d2 = np.empty(t_n, aug_t.dtype)
     la = np.empty(8, aug_t.dtype)
     lb = np.empty(8, aug_t.dtype)
@@ -290,36 +316,27 @@ def _kernel_loop(theta, aug_t, shifted, n_bottles, clearance, sure2, widen, out_
         hits = 0
         bad = False
         for a in range(n_coords // 2):
-            bx_ = aug_t[2 * a]
-            by_ = aug_t[2 * a + 1]
-            for t in range(t_n):  # the unforced response, relative to the arm's first bottle
-                x[t] = bx_[p, t]
-                y[t] = by_[p, t]
-            for q in range(p):  # then each parameter's response, in order (vectorised over time)
-                wx = ft(theta[j, 2 * a * p + q])
-                wy = ft(theta[j, (2 * a + 1) * p + q])
-                rx = bx_[q]
-                ry = by_[q]
-                for t in range(t_n):
-                    x[t] += wx * rx[t]
-                for t in range(t_n):
-                    y[t] += wy * ry[t]
+            _rollout_jit(theta, j, aug_t, 2 * a, x)
+            _rollout_jit(theta, j, aug_t, 2 * a + 1, y)
             for t in range(t_n - 1):
                 dx = x[t + 1] - x[t]
                 dy = y[t + 1] - y[t]
                 s2[t] = dx * dx + dy * dy
+            for t in range(t_n - 1):  # on its own, so the square roots vectorise
+                seg[t] = np.sqrt(s2[t])
             for lane in range(8):
                 la[lane] = 0.0
                 lb[lane] = 0.0
             for t0 in range(0, full, 8):  # eight partial sums and maxima, in a fixed order
                 for lane in range(8):
+                    la[lane] += seg[t0 + lane]
+                for lane in range(8):
                     v = s2[t0 + lane]
-                    la[lane] += np.sqrt(v)
                     lb[lane] = v if v > lb[lane] else lb[lane]
             rest = ft(0.0)
             longest2 = ft(0.0)
             for t in range(full, t_n - 1):
-                rest += np.sqrt(s2[t])
+                rest += seg[t]
                 longest2 = s2[t] if s2[t] > longest2 else longest2
             for lane in range(8):
                 longest2 = lb[lane] if lb[lane] > longest2 else longest2
@@ -363,35 +380,27 @@ def _kernel_loop(theta, aug_t, shifted, n_bottles, clearance, sure2, widen, out_
 
 
 def _paths_loop(theta, aug_t, out):
-    """The vertices _kernel_loop computes for the rows of θ (M, D), by the same operations: out (M, C, T)."""
-    n_coords, p1, t_n = aug_t.shape
-    p = p1 - 1
-    ft = aug_t.dtype.type
+    """The vertices _kernel_loop computes for the rows of θ (M, D), by the same function: out (M, C, T)."""
     for j in range(theta.shape[0]):
-        for c in range(n_coords):
-            b = aug_t[c]
-            for t in range(t_n):
-                out[j, c, t] = b[p, t]
-            for q in range(p):
-                w = ft(theta[j, c * p + q])
-                r = b[q]
-                for t in range(t_n):
-                    out[j, c, t] += w * r[t]
+        for c in range(aug_t.shape[0]):
+            _rollout_jit(theta, j, aug_t, c, out[j, c])
 
 
 _exact_jit: Any = None
+_rollout_jit: Any = None
 _KERNEL: list[Any] = []
 
 
 def _compiled() -> Any:
     """The compiled kernel (numba, cached on disk beside this module), or None where numba
     does not run (:mod:`.jit`)."""
-    global _exact_jit
+    global _exact_jit, _rollout_jit
     if not _KERNEL:
         if jit.numba_module() is None:
             _KERNEL.append(None)
         else:
             _exact_jit = jit.njit(_exact_loop)
+            _rollout_jit = jit.njit(_rollout_loop)
             _KERNEL.extend([jit.njit(_kernel_loop), jit.njit(_paths_loop)])
     return _KERNEL[0]
 

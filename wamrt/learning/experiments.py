@@ -31,7 +31,7 @@ from wamrt.task import Task
 from wamrt.task import task as task_by_name
 
 from .al import ALConfig, al, hgal_init
-from .hgl import HGLOptions, hgl
+from .hgl import HGLOptions, geometric_rewards, hgl
 from .variants import WAMRT, Variant
 
 # Rollouts per update of the paper's Table 2, and its success percentages (docs/learning.md §7).
@@ -170,8 +170,9 @@ def _hgl_users(job: dict[str, Any]) -> dict[str, Any]:
     rows = []
     for seed in job["seeds"]:
         samples = user_samples(task, max(trials), np.random.default_rng(seed), familiarity_curve(max(trials)))
+        rewards = geometric_rewards(samples, task)  # each sample's eq. 5, the same for every prefix
         for n in trials:
-            r = variant.hgl(samples[:n], task)
+            r = variant.hgl(samples[:n], task, rewards[:n])
             rows.append((n, r.reward, r.success, float(np.mean(r.sample_rewards))))
     return {"rows": rows}
 
@@ -316,8 +317,9 @@ def _run_hgal_share(job: dict[str, Any]) -> dict[str, Any]:
     }
     for seed in job["seeds"]:
         samples = user_samples(task, most, np.random.default_rng(seed), familiarity_curve(most, job["rate"]))
+        rewards = geometric_rewards(samples, task)  # each sample's eq. 5, the same for every prefix
         for n in trials:
-            first = hgl(samples[:n], task, job["hgl_epsilon"], **options)  # the user's first n trials
+            first = hgl(samples[:n], task, job["hgl_epsilon"], rewards=rewards[:n], **options)  # first n trials
             mean, cov = hgal_init(task, samples[:n], first, config)
             got = per_n[n]
             got["mean"].append(mean)
@@ -350,11 +352,12 @@ def _dispatch(job: dict[str, Any]) -> Any:
 
 
 def warm_up() -> None:
-    """Load (or compile, the first time on a machine) the compiled rollout kernel and alignment descent."""
-    from . import alignment, batch
+    """Load (or compile, the first time on a machine) the compiled rollout kernel, alignment and normals."""
+    from . import alignment, batch, normals
 
     batch.warm_up()
     alignment.warm_up()
+    normals.warm_up()
 
 
 @contextlib.contextmanager

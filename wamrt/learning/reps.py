@@ -89,14 +89,22 @@ def weights(rewards: np.ndarray, epsilon: float = 0.5) -> RepsWeights:
 
 
 def weights_batch(
-    rewards: np.ndarray, epsilon: float = 0.5, tol: float = 1e-10, max_iter: int = 100, engine: str = "auto"
+    rewards: np.ndarray,
+    epsilon: float = 0.5,
+    tol: float = 1e-10,
+    max_iter: int = 100,
+    engine: str = "auto",
+    start: np.ndarray | None = None,
 ) -> RepsWeights:
     """REPS weights for many independent sets at once: ``(..., K)`` returns → ``(..., K)`` weights.
 
     Solves KL(η) = ε (i.e. g'(η) = 0) for every set together by safeguarded Newton on u = log η: KL decreases
     monotonically in u with dKL/du = −Var_p(r)/η²; a bracket [lo, hi] is kept and a step that leaves it is
-    replaced by bisection. ``engine``: ``"numpy"`` all sets as arrays (the reference), ``"numba"`` the same
-    iteration compiled, one set after another (``"auto"``: numba where it imports).
+    replaced by bisection. The first guess is the small-KL expansion KL ≈ Var/(2η²), or ``start`` (...,) where
+    it is finite and positive: an η in reward units to begin from (AL passes the previous update's, which
+    takes Newton there in fewer steps; the root is the same to ``tol``). ``engine``: ``"numpy"`` all sets as
+    arrays (the reference), ``"numba"`` the same iteration compiled, one set after another (``"auto"``: numba
+    where it imports).
     """
     r, span = normalise(rewards)
     batch, k = r.shape[:-1], r.shape[-1]
@@ -107,6 +115,11 @@ def weights_batch(
     u = np.full(n, np.log(ETA_MIN))
     lo, hi = np.full(n, np.log(ETA_MIN)), np.full(n, np.log(ETA_MAX))
     guess = np.maximum(r2.std(axis=-1) / np.sqrt(2.0 * epsilon), 1e-6)  # small-KL expansion KL ≈ Var/(2η²)
+    if start is not None:  # η in reward units → the normalised returns' units
+        with np.errstate(divide="ignore", invalid="ignore"):
+            given = np.broadcast_to(np.asarray(start, dtype=float), batch).reshape(-1) / span.reshape(-1)
+        usable = np.isfinite(given) & (given > ETA_MIN) & (given < ETA_MAX)
+        guess = np.where(usable, given, guess)
     u[live] = np.log(guess[live])
     idx = np.flatnonzero(live)
     newton = _compiled() if engine != "numpy" else None

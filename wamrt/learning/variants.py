@@ -22,6 +22,8 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
+from numpy.typing import ArrayLike
+
 from wamrt.sample import Sample
 from wamrt.task import Task
 
@@ -70,9 +72,9 @@ class Variant:
         """The keyword options of :func:`~wamrt.learning.hgl.hgl` after ε in this variant."""
         return {"reference": 0 if self.reference == "first" else None, "normalisation": self.normalisation}
 
-    def hgl(self, samples: Sequence[Sample], task: Task) -> HGLResult:
-        """HGL (Algorithm 2) in this variant."""
-        return hgl(samples, task, self.hgl_epsilon, **self.hgl_options())
+    def hgl(self, samples: Sequence[Sample], task: Task, rewards: ArrayLike | None = None) -> HGLResult:
+        """HGL (Algorithm 2) in this variant (*rewards*: the samples' own, default their eq. 5)."""
+        return hgl(samples, task, self.hgl_epsilon, rewards=rewards, **self.hgl_options())
 
     def hgal(
         self,
