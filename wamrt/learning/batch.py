@@ -295,22 +295,35 @@ def _rollout_loop(theta, j, aug_t, c, x):
         q += 1
 
 
-def _kernel_loop(theta, aug_t, shifted, n_bottles, clearance, sure2, widen, out_len, out_hits, out_bad):
+def _pairwise_sum(buf):
+    """The sum of buf (a power of two long, at least 8), pairwise by halving: buf[i] += buf[i + h] for
+    h = n/2, n/4, …, 8 (elementwise passes, which vectorise), then the last eight in a fixed tree. The same
+    order on every machine; buf[:n/2] is overwritten."""
+    h = buf.shape[0] // 2
+    while h >= 8:
+        for i in range(h):
+            buf[i] = buf[i] + buf[i + h]
+        h //= 2
+    return ((buf[0] + buf[4]) + (buf[2] + buf[6])) + ((buf[1] + buf[5]) + (buf[3] + buf[7]))
+
+
+def _kernel_loop(theta, aug_t, shifted, n_bottles, clearance, sure2, widen, scratch, out_len, out_hits, out_bad):
     """Path length and bottles knocked of the rows of θ (M, D) (one parameter vector each) → out_*[j]; out_bad
-    marks a column whose length is not finite (left to the numpy path). The bounds are terms_time_major's."""
+    marks a column whose length is not finite (left to the numpy path). The bounds are terms_time_major's.
+
+    ``scratch`` = (s2, s2 bits, d2, d2 bits, seg, one, one bits): squared segment lengths (T − 1,) and squared
+    distances to a bottle (T,) with an integer view of each, the segment lengths zero-padded to a power of two,
+    and one float with its integer view (bits back to a float). Squares are ≥ 0, and non-negative floats order
+    as their bit patterns do, so their largest and smallest are integer max / min reductions (exact in any
+    order, so they vectorise; a NaN makes the length NaN, and the column goes to the numpy path). The length
+    is the pairwise sum of the segment lengths (:func:`_pairwise_sum`)."""
+    s2, s2_bits, d2, d2_bits, seg, one, one_bits = scratch
     m_cols = theta.shape[0]
     n_coords, _, t_n = aug_t.shape
     ft = aug_t.dtype.type
     x = np.empty(t_n, aug_t.dtype)
     y = np.empty(t_n, aug_t.dtype)
-    s2 = np.empty(t_n - 1, aug_t.dtype)
-    seg = np.empty(t_n - 1, aug_t.dtype)
-    d2 = np.empty(t_n, aug_t.dtype)
-    la = np.empty(8, aug_t.dtype)
-    lb = np.empty(8, aug_t.dtype)
     c2 = ft(clearance * clearance)
-    full = (t_n - 1) // 8 * 8
-    fullv = t_n // 8 * 8
     for j in range(m_cols):
         total = 0.0
         hits = 0
@@ -322,25 +335,15 @@ def _kernel_loop(theta, aug_t, shifted, n_bottles, clearance, sure2, widen, out_
                 dx = x[t + 1] - x[t]
                 dy = y[t + 1] - y[t]
                 s2[t] = dx * dx + dy * dy
-            for t in range(t_n - 1):  # on its own, so the square roots vectorise
+            for t in range(t_n - 1):  # on its own, so the square roots vectorise (seg's padding stays 0)
                 seg[t] = np.sqrt(s2[t])
-            for lane in range(8):
-                la[lane] = 0.0
-                lb[lane] = 0.0
-            for t0 in range(0, full, 8):  # eight partial sums and maxima, in a fixed order
-                for lane in range(8):
-                    la[lane] += seg[t0 + lane]
-                for lane in range(8):
-                    v = s2[t0 + lane]
-                    lb[lane] = v if v > lb[lane] else lb[lane]
-            rest = ft(0.0)
-            longest2 = ft(0.0)
-            for t in range(full, t_n - 1):
-                rest += seg[t]
-                longest2 = s2[t] if s2[t] > longest2 else longest2
-            for lane in range(8):
-                longest2 = lb[lane] if lb[lane] > longest2 else longest2
-            length = ((la[0] + la[1]) + (la[2] + la[3])) + ((la[4] + la[5]) + (la[6] + la[7])) + rest
+            longest_bits = s2_bits[0]
+            for t in range(t_n - 1):
+                v = s2_bits[t]
+                longest_bits = v if v > longest_bits else longest_bits
+            one_bits[0] = longest_bits
+            longest2 = one[0]  # the float whose bits those are
+            length = _pairwise_jit(seg)
             if not np.isfinite(length):
                 bad = True
             total += np.float64(length)
@@ -354,17 +357,12 @@ def _kernel_loop(theta, aug_t, shifted, n_bottles, clearance, sure2, widen, out_
                     ex = x[t] - fx
                     ey = y[t] - fy
                     d2[t] = ex * ex + ey * ey
-                for lane in range(8):
-                    la[lane] = d2[lane] if lane < t_n else d2[0]
-                for t0 in range(8, fullv, 8):
-                    for lane in range(8):
-                        v = d2[t0 + lane]
-                        la[lane] = v if v < la[lane] else la[lane]
-                near = la[0]
-                for lane in range(1, 8):
-                    near = la[lane] if la[lane] < near else near
-                for t in range(fullv, t_n):
-                    near = d2[t] if d2[t] < near else near
+                near_bits = d2_bits[0]
+                for t in range(t_n):
+                    v = d2_bits[t]
+                    near_bits = v if v < near_bits else near_bits
+                one_bits[0] = near_bits
+                near = one[0]
                 if near < sure2:
                     hits += 1
                 elif near < far2:  # only segments with an end inside the band can come within the clearance
@@ -388,19 +386,21 @@ def _paths_loop(theta, aug_t, out):
 
 _exact_jit: Any = None
 _rollout_jit: Any = None
+_pairwise_jit: Any = None
 _KERNEL: list[Any] = []
 
 
 def _compiled() -> Any:
     """The compiled kernel (numba, cached on disk beside this module), or None where numba
     does not run (:mod:`.jit`)."""
-    global _exact_jit, _rollout_jit
+    global _exact_jit, _rollout_jit, _pairwise_jit
     if not _KERNEL:
         if jit.numba_module() is None:
             _KERNEL.append(None)
         else:
             _exact_jit = jit.njit(_exact_loop)
             _rollout_jit = jit.njit(_rollout_loop)
+            _pairwise_jit = jit.njit(_pairwise_sum)
             _KERNEL.extend([jit.njit(_kernel_loop), jit.njit(_paths_loop)])
     return _KERNEL[0]
 
@@ -440,7 +440,14 @@ def _evaluate_compiled(model: TaskModel, rows: np.ndarray, kernel: Any) -> tuple
     c2 = task.clearance * task.clearance
     aug_t = model.aug_t32 if dt == np.float32 else model.aug_t
     sure2 = dt.type(c2 * (1.0 - 2.0 * margin))
-    kernel(rows, aug_t, model.shifted, model.n_bottles, task.clearance, sure2, 1.0 + 2.0 * margin, length, hits, bad)
+    t_n = model.dmp.n_points
+    ints = np.int32 if dt == np.float32 else np.int64
+    s2, d2 = np.empty(t_n - 1, dtype=dt), np.empty(t_n, dtype=dt)
+    seg = np.zeros(max(8, 1 << max(0, t_n - 2).bit_length()), dtype=dt)  # a power of two ≥ T − 1
+    one = np.empty(1, dtype=dt)
+    scratch = (s2, s2.view(ints), d2, d2.view(ints), seg, one, one.view(ints))
+    widen = 1.0 + 2.0 * margin
+    kernel(rows, aug_t, model.shifted, model.n_bottles, task.clearance, sure2, widen, scratch, length, hits, bad)
     rewards, knocked = task.scale * (-task.alpha * length - hits), task.scale * hits
     if bad.any():  # non-finite paths: the reference semantics of the numpy path
         rewards[bad], knocked[bad] = evaluate_params(model, rows[bad].T, engine="numpy")
