@@ -8,6 +8,7 @@ z up; the tool points down at ``height`` above the tabletop.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -53,12 +54,14 @@ class ArmTask:
         s = np.linspace(0.0, 1.0, n)[:, None]
         return (1.0 - s) * np.asarray(self.start) + s * np.asarray(self.end)
 
-    @property
+    @functools.cached_property
     def bottle_xy(self) -> np.ndarray:
-        """(B, 2) bottle centres in the order the nominal line meets them."""
+        """(B, 2) bottle centres in the order the nominal line meets them (computed once, read-only)."""
         xy = np.array(list(self.bottles.values()), dtype=float).reshape(-1, 2)
         direction = np.subtract(self.end, self.start)
-        return xy[np.argsort((xy - np.asarray(self.start)) @ direction)]
+        ordered = xy[np.argsort((xy - np.asarray(self.start)) @ direction)]
+        ordered.flags.writeable = False
+        return ordered
 
 
 @dataclass(frozen=True)
