@@ -138,3 +138,32 @@ def test_compiled_and_numpy_descents_agree():
     stopped = align([ref, *samples], 0, 60, gtol=1e-1, engine="numba")  # a loose stationarity stop ends early
     assert stopped.iterations < 300 and np.all(stopped.cost_after < stopped.cost_before[0] + 1)
     assert align([ref, *samples], 0, 60, gtol=1e-1, engine="numpy").iterations == stopped.iterations
+
+
+@pytest.mark.parametrize(
+    ("d", "n_gaussians", "n_eval", "penalty"),
+    [(3, 7, 101, 100.0), (1, 3, 55, 1.0), (2, 12, 77, 0.01), (2, 10, 200, 0.001)],
+)
+def test_compiled_descent_agrees_with_numpy_in_general_shapes(d, n_gaussians, n_eval, penalty):
+    """The compiled loops' general paths (d ≠ 2; J below five or not a multiple of it; an n_eval not a multiple of
+    four) and, with a weak penalty λ, a warp with τ' < 0 (points of the penalty term kept), against the numpy
+    reference."""
+    rng = np.random.default_rng(3)
+
+    def path(t: np.ndarray) -> np.ndarray:
+        return np.column_stack([curve(t), 0.3 * np.cos(2 * t)])[:, :d]
+
+    ref = path(np.linspace(0, 1, 90))
+    samples = [
+        path(known_warp(np.linspace(0, 1, n)) ** p) + rng.normal(0, 0.002, (n, d))
+        for n, p in ((70, 1.0), (120, 1.3), (45, 0.7))
+    ]
+    kw = dict(n_gaussians=n_gaussians, n_eval=n_eval, penalty=penalty)
+    a = align([ref, *samples], 0, 40, engine="numba", **kw)
+    b = align([ref, *samples], 0, 40, engine="numpy", **kw)
+    np.testing.assert_allclose(a.cost_before, b.cost_before, rtol=1e-12)
+    assert a.iterations == b.iterations
+    np.testing.assert_allclose(a.cost_after, b.cost_after, rtol=1e-3, atol=1e-9)
+    np.testing.assert_allclose(a.warps, b.warps, atol=2e-3)
+    if penalty <= 1e-3:  # so weak a penalty that a warp folds back (τ' < 0): the penalty term is in play
+        assert warp(a.params, np.linspace(0, 1, n_eval), n_gaussians)[1].min() < 0

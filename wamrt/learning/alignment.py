@@ -389,69 +389,203 @@ def align(
 
 # --- the descent as compiled loops (numba) ----------------------------------------------------------------------
 # The same cost, gradient and rule as align's numpy loop, one curve at a time (the curves do not interact), in
-# float64 without fast-math: a fixed order of operations, so the same bits on every machine.
+# float64 without fast-math: a fixed order of operations, so the same bits on every machine. The loops below do
+# exactly the floating-point operations of the plain loops (one Gaussian, one point, one coordinate at a time), in
+# the same order, only arranged for speed: a sum x + a·b + c·d + … is evaluated left to right, which is the same as
+# adding its terms one by one; a term that is exactly zero is skipped only where adding it could at most turn a
+# zero's sign, which nothing downstream can see (see _cost_loop); and the gradient is computed only for the
+# trials that are accepted (a rejected trial's gradient was never used).
 
 
-def _cost_grad_loop(a, seg, off, coef, target, basis_t, basis_g, total, penalty, both, w, grad):
-    """Eq. 8 and its gradient for one curve with Gaussian weights a (J,); scratch both, w (2n,); grad (J,) out.
-    coef: the spline rows (rows, 4·d), a point's pieces side by side."""
-    n_basis, n2 = basis_t.shape
-    n = n2 // 2
+def _cost_loop(a, seg, off, coef, target, big_phi, phi, total, penalty, tau, dtau, pos, rows, res, kept):
+    """Eq. 8 for one curve with Gaussian weights a (J,) → (cost, norm = Σ_j a_j Φ_j(1), m).
+
+    coef: the spline rows (rows, 4·d), a point's pieces side by side; big_phi, phi: Φ_j, φ_j at the n times (J, n).
+    Leaves in the scratch arrays (n,) what :func:`_grad_loop` needs: τ (tau), the position v ∈ [0, 1] of τ in its
+    spline piece and that piece's row (pos, rows), the residuals c_k(τ) − c_ref(t) per coordinate (res, (d, n)),
+    and in kept[:m] the points whose penalty term is not exactly zero (their τ' in dtau).
+    """
+    n_basis, n = big_phi.shape
     d = target.shape[0]
     norm = 0.0
     for j in range(n_basis):
         norm += a[j] * total[j]
-    for q in range(n2):
-        both[q] = 0.0
-    for j in range(n_basis):  # eq. 7 times norm: τ | τ'
+    # eq. 7 times norm: τ·norm = Σ_j a_j Φ_j(t) (tau), τ'·norm = Σ_j a_j φ_j(t) (dtau), summed j = 0, 1, … from
+    # 0.0; five Gaussians a pass (tau and dtau loaded and stored once per five terms), then one at a time
+    j = 0
+    if n_basis >= 5:
+        a0, a1, a2, a3, a4 = a[0], a[1], a[2], a[3], a[4]
+        for q in range(n):
+            tau[q] = (
+                0.0
+                + a0 * big_phi[0, q]
+                + a1 * big_phi[1, q]
+                + a2 * big_phi[2, q]
+                + a3 * big_phi[3, q]
+                + a4 * big_phi[4, q]
+            )
+            dtau[q] = 0.0 + a0 * phi[0, q] + a1 * phi[1, q] + a2 * phi[2, q] + a3 * phi[3, q] + a4 * phi[4, q]
+        j = 5
+    else:
+        for q in range(n):
+            tau[q] = 0.0
+            dtau[q] = 0.0
+    while j + 5 <= n_basis:
+        a0, a1, a2, a3, a4 = a[j], a[j + 1], a[j + 2], a[j + 3], a[j + 4]
+        for q in range(n):
+            tau[q] = (
+                tau[q]
+                + a0 * big_phi[j, q]
+                + a1 * big_phi[j + 1, q]
+                + a2 * big_phi[j + 2, q]
+                + a3 * big_phi[j + 3, q]
+                + a4 * big_phi[j + 4, q]
+            )
+            dtau[q] = (
+                dtau[q]
+                + a0 * phi[j, q]
+                + a1 * phi[j + 1, q]
+                + a2 * phi[j + 2, q]
+                + a3 * phi[j + 3, q]
+                + a4 * phi[j + 4, q]
+            )
+        j += 5
+    while j < n_basis:
         aj = a[j]
-        for q in range(n2):
-            both[q] += aj * basis_t[j, q]
-    for q in range(n2):
-        both[q] /= norm
+        for q in range(n):
+            tau[q] = tau[q] + aj * big_phi[j, q]
+            dtau[q] = dtau[q] + aj * phi[j, q]
+        j += 1
+    # τ, and where it falls on the spline: piece (row) and position v in it; int32 so that the loop vectorises
+    # (the same integer as int64: a curve has far fewer than 2³¹ points)
     segf = float(seg)
-    fit = 0.0
-    pen = 0.0
+    top = np.int32(seg - 1)
     for q in range(n):
-        x = both[q]
+        x = tau[q] / norm
+        tau[q] = x
         x = 0.0 if not x > 0.0 else (1.0 if x > 1.0 else x)  # clip (and NaN → 0)
         x *= segf
-        i = int(x)
-        if i > seg - 1:
-            i = seg - 1
-        v = x - i
-        row = off + i
-        acc = 0.0
-        for dd in range(d):
-            c0 = coef[row, dd]
-            c1 = coef[row, d + dd]
-            c2 = coef[row, 2 * d + dd]
-            c3 = coef[row, 3 * d + dd]
-            r = c0 + v * (c1 + v * (c2 + v * c3)) - target[dd, q]
+        i = np.int32(x)
+        if i > top:
+            i = top
+        pos[q] = x - i
+        rows[q] = off + i
+    # the fit term: residuals r = c_k(τ) − c_ref(t) and Σ r², point by point, coordinate by coordinate (d = 2,
+    # the planar tasks, written out: the same operations as the general loop)
+    fit = 0.0
+    if d == 2:
+        for q in range(n):
+            v = pos[q]
+            row = rows[q]
+            r = coef[row, 0] + v * (coef[row, 2] + v * (coef[row, 4] + v * coef[row, 6])) - target[0, q]
+            res[0, q] = r
             fit += r * r
-            acc += r * (c1 + v * (2.0 * c2 + (3.0 * v) * c3))
-        w[q] = acc * (segf * (2.0 / n))
-        neg = both[n + q]
-        neg = neg if neg < 0.0 else 0.0
-        pen += neg * neg
-        w[n + q] = neg * (2.0 * penalty / n)
-    for j in range(n_basis):
+            r = coef[row, 1] + v * (coef[row, 3] + v * (coef[row, 5] + v * coef[row, 7])) - target[1, q]
+            res[1, q] = r
+            fit += r * r
+    else:
+        for q in range(n):
+            v = pos[q]
+            row = rows[q]
+            for dd in range(d):
+                c1 = coef[row, d + dd]
+                c2 = coef[row, 2 * d + dd]
+                c3 = coef[row, 3 * d + dd]
+                r = coef[row, dd] + v * (c1 + v * (c2 + v * c3)) - target[dd, q]
+                res[dd, q] = r
+                fit += r * r
+    # the penalty term Σ min(0, τ')². With x = τ'·norm, 0 ≤ x < limit makes τ' = x/norm finite and ≥ 0: its term
+    # adds +0 to the sum (which is ≥ +0) and, with a zero weight, at most a zero's sign to the gradient's sums
+    # (nothing downstream sees it: the step and the decrease are sums from 0.0). Only the other points are divided
+    # out and kept, in order (all of them when norm ≤ 0, NaN, or the penalty weight is not finite).
+    kpen = 2.0 * penalty / n
+    limit = norm * 1e300 if (norm > 0.0 and 0.0 * kpen == 0.0) else -1.0
+    first = n
+    last = -1
+    for q in range(n):  # the range of those points (vectorised)
+        x = dtau[q]
+        keep = not ((x >= 0.0) & (x < limit))
+        first = min(first, q if keep else n)
+        last = max(last, q if keep else -1)
+    pen = 0.0
+    m = 0
+    for q in range(first, last + 1):
+        x = dtau[q]
+        if not (0.0 <= x < limit):
+            dt = x / norm
+            dtau[q] = dt
+            neg = dt if dt < 0.0 else 0.0
+            pen += neg * neg
+            kept[m] = q
+            m += 1
+    return (fit + penalty * pen) / n, norm, m
+
+
+def _grad_loop(seg, coef, target, big_phi_g, phi_g, total, penalty, tau, dtau, pos, rows, res, kept, m, norm, w, grad):
+    """The gradient of eq. 8 (grad[:J]) at the weights :func:`_cost_loop` was last called with, from what it left
+    in the scratch arrays; big_phi_g, phi_g: Φ_j, φ_j at the n times (n, J') zero-padded (:func:`_padded`)."""
+    n, n_pad = big_phi_g.shape
+    n_basis = total.shape[0]
+    d = target.shape[0]
+    # ∂C/∂τ = 2 r·c_k'(τ) / n per point, c_k' = (a1 + v·(2a2 + 3v·a3))·segments (d = 2 written out, as above)
+    scale = float(seg) * (2.0 / n)
+    if d == 2:
+        for q in range(n):
+            v = pos[q]
+            row = rows[q]
+            acc = 0.0 + res[0, q] * (coef[row, 2] + v * (2.0 * coef[row, 4] + (3.0 * v) * coef[row, 6]))
+            acc += res[1, q] * (coef[row, 3] + v * (2.0 * coef[row, 5] + (3.0 * v) * coef[row, 7]))
+            w[q] = acc * scale
+    else:
+        for q in range(n):
+            v = pos[q]
+            row = rows[q]
+            acc = 0.0
+            for dd in range(d):
+                slope = coef[row, d + dd] + v * (2.0 * coef[row, 2 * d + dd] + (3.0 * v) * coef[row, 3 * d + dd])
+                acc += res[dd, q] * slope
+            w[q] = acc * scale
+    # ∂τ/∂a_j = (Φ_j(t) − τ Φ_j(1)) / norm, ∂τ'/∂a_j = (φ_j(t) − τ' Φ_j(1)) / norm: grad_j = (Σ_t w Φ_j(t) +
+    # Σ_t w' φ_j(t) − s Φ_j(1)) / norm with s = Σ_t (w τ + w' τ'), summed over the τ points in order (four a pass,
+    # the j lanes side by side), then over the kept τ' points (w' = 2λ min(0, τ') / n)
+    for j in range(n_pad):
         grad[j] = 0.0
     s = 0.0
-    for q in range(n2):
+    q = 0
+    while q + 4 <= n:
+        w0, w1, w2, w3 = w[q], w[q + 1], w[q + 2], w[q + 3]
+        s = s + w0 * tau[q] + w1 * tau[q + 1] + w2 * tau[q + 2] + w3 * tau[q + 3]
+        for j in range(n_pad):
+            grad[j] = (
+                grad[j]
+                + w0 * big_phi_g[q, j]
+                + w1 * big_phi_g[q + 1, j]
+                + w2 * big_phi_g[q + 2, j]
+                + w3 * big_phi_g[q + 3, j]
+            )
+        q += 4
+    while q < n:
         wq = w[q]
-        s += wq * both[q]
-        for j in range(n_basis):
-            grad[j] += wq * basis_g[q, j]
+        s += wq * tau[q]
+        for j in range(n_pad):
+            grad[j] += wq * big_phi_g[q, j]
+        q += 1
+    kpen = 2.0 * penalty / n
+    for i in range(m):
+        q = kept[i]
+        dt = dtau[q]
+        wq = (dt if dt < 0.0 else 0.0) * kpen
+        s += wq * dt
+        for j in range(n_pad):
+            grad[j] += wq * phi_g[q, j]
     for j in range(n_basis):
         grad[j] = (grad[j] - s * total[j]) / norm
-    return (fit + penalty * pen) / n
 
 
 def _descend_loop(
     a,
     frozen,
-    coef_t,
+    coef,
     offsets,
     segs,
     target,
@@ -469,70 +603,109 @@ def _descend_loop(
 ):
     """align's descent for every curve in turn (a updated in place) → (costs before, after, last active trial)."""
     k, n_basis = a.shape
-    n2 = basis_t.shape[1]
-    both = np.empty(n2)
-    w = np.empty(n2)
-    g = np.empty(n_basis)
-    g_new = np.empty(n_basis)
-    trial = np.empty(n_basis)
+    n = basis_t.shape[1] // 2
+    d = target.shape[0]
+    # the warp's bases as the loops read them: Φ_j, φ_j as rows (J, n) for τ and τ', and as (n, J') for the
+    # gradient, J' the next multiple of 8 (zero columns: whole vector registers in its loop over j, no remainder
+    # loop; the extra sums are never read). Copied here, in the compiled code: measurably faster loops than with
+    # the same arrays made by numpy and passed in.
+    big_phi = np.ascontiguousarray(basis_t[:, :n])
+    phi = np.ascontiguousarray(basis_t[:, n:])
+    n_pad = (n_basis + 7) // 8 * 8
+    big_phi_g = np.zeros((n, n_pad))
+    phi_g = np.zeros((n, n_pad))
+    for q in range(n):
+        for j in range(n_basis):
+            big_phi_g[q, j] = basis_g[q, j]
+            phi_g[q, j] = basis_g[n + q, j]
+    tau = np.empty(n)
+    dtau = np.empty(n)
+    pos = np.empty(n)
+    rows = np.empty(n, np.int32)
+    res = np.empty((d, n))
+    kept = np.empty(n, np.int64)
+    w = np.empty(n)
+    g = np.empty(n_pad)
     step = np.empty(n_basis)
+    trial = np.empty(n_basis)
     cost_before = np.empty(k)
     cost = np.empty(k)
     last = 0
     for c in range(k):
-        now = _cost_grad_jit(a[c], segs[c], offsets[c], coef_t, target, basis_t, basis_g, total, penalty, both, w, g)
-        cost_before[c] = now
-        if not frozen[c]:
-            lr = rate
-            for it in range(1, max_iter + 1):
-                if not lr > 1e-9:
-                    break
-                if it > last:
-                    last = it
-                for j in range(n_basis):
-                    acc = 0.0
-                    for i in range(n_basis):
-                        acc += g[i] * pre[i, j]
-                    step[j] = acc
-                for j in range(n_basis):
-                    trial[j] = a[c, j] - lr * step[j]
-                new = _cost_grad_jit(
-                    trial, segs[c], offsets[c], coef_t, target, basis_t, basis_g, total, penalty, both, w, g_new
-                )
-                if new < now:
-                    small = now - new < tol * max(now, 1e-12)
-                    for j in range(n_basis):
-                        a[c, j] = trial[j]
-                        g[j] = g_new[j]
+        seg = segs[c]
+        off = offsets[c]
+        for j in range(n_basis):
+            trial[j] = a[c, j]
+        lr = rate
+        now = 0.0
+        it = 0  # trial it of max_iter; 0: the start, whose gradient gives the first step
+        while True:  # one place each where the cost and the gradient are evaluated (both inlined)
+            new, norm, m = _cost_jit(
+                trial, seg, off, coef, target, big_phi, phi, total, penalty, tau, dtau, pos, rows, res, kept
+            )
+            if it == 0:
+                cost_before[c] = new
+                if frozen[c]:
                     now = new
+                    break
+            if it == 0 or new < now:
+                _grad_jit(
+                    seg, coef, target, big_phi_g, phi_g, total, penalty, tau, dtau, pos, rows, res, kept, m, norm, w, g
+                )
+                small = it > 0 and now - new < tol * max(now, 1e-12)
+                for j in range(n_basis):
+                    a[c, j] = trial[j]
+                now = new
+                _precondition(g, pre, step)  # the next step, P g (kept until the gradient changes)
+                if it > 0:
                     lr *= grow
                     decrease = 0.0  # gᵀ P g, the first-order decrease of a unit step
                     for j in range(n_basis):
-                        acc = 0.0
-                        for i in range(n_basis):
-                            acc += g[i] * pre[i, j]
-                        decrease += g[j] * acc
+                        decrease += g[j] * step[j]
                     if small or decrease < gtol * max(new, 1e-300):
                         break
-                else:
-                    lr *= shrink
+            else:
+                lr *= shrink
+            it += 1
+            if it > max_iter or not lr > 1e-9:
+                break
+            if it > last:
+                last = it
+            for j in range(n_basis):
+                trial[j] = a[c, j] - lr * step[j]
         cost[c] = now
     return cost_before, cost, last
 
 
-_cost_grad_jit: Any = None
+def _precondition_loop(g, pre, step):
+    """step = P g (J,): step_j = Σ_i g_i P_ij summed i = 0, 1, … from 0.0 (the j lanes side by side)."""
+    n_basis = step.shape[0]
+    for j in range(n_basis):
+        step[j] = 0.0
+    for i in range(n_basis):
+        gi = g[i]
+        for j in range(n_basis):
+            step[j] += gi * pre[i, j]
+
+
+_cost_jit: Any = None
+_grad_jit: Any = None
+_precondition: Any = None
 _DESCEND: list[Any] = []
 
 
 def _compiled() -> Any:
     """The compiled descent (numba, cached on disk beside this module), or None where numba
-    does not run (:mod:`.jit`)."""
-    global _cost_grad_jit
+    does not run (:mod:`.jit`). Its per-evaluation parts are compiled into it (inlined: no call, no reference
+    counting of a dozen arrays, per evaluation)."""
+    global _cost_jit, _grad_jit, _precondition
     if not _DESCEND:
-        if jit.numba_module() is None:
+        numba = jit.numba_module()
+        if numba is None:
             _DESCEND.append(None)
         else:
-            _cost_grad_jit = jit.njit(_cost_grad_loop)
+            inline = numba.njit(inline="always")
+            _cost_jit, _grad_jit, _precondition = inline(_cost_loop), inline(_grad_loop), inline(_precondition_loop)
             _DESCEND.append(jit.njit(_descend_loop))
     return _DESCEND[0]
 
