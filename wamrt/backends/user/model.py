@@ -426,8 +426,8 @@ def build_steering(
     if ahead.size:
         first, last = float(ahead.min()), float(ahead.max())
         a_in = max(first - intent.approach, a_c + 0.02)
-        if intent.s_shape and ahead.size > 1:  # besign the first bottle, across between them, besign the last
-            gap = last - first  # out besign the first bottle until CROSS of the gap, across, besign the last
+        if intent.s_shape and ahead.size > 1:  # beside the first bottle, across between them, beside the last
+            gap = last - first  # out beside the first bottle until CROSS of the gap, across, beside the last
             a_past = max(first + CROSS * gap, a_in + 0.02)
             a_before = max(last - CROSS * gap, a_past + 0.02)
             a_out = max(last + intent.exit, a_before + 0.02)
