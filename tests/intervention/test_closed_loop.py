@@ -1,6 +1,7 @@
 """The loop of the paper in real time: ``wamrt emulate`` (MuJoCo, bottles) in its own process; in this
 process the daemon's nodes: the WAM driver, the synthetic user as the skeleton source, the intervention FSM
-and the trajectory store. The emulator's bottles say what the runs knocked over."""
+and the trajectory store. The emulator's bottles say what the runs knocked over. (The nominal run without a user,
+B = 2 as MuJoCo's bottles fall, is checked end to end by tests/cli/test_operate.py and tests/rig/test_demo.py.)"""
 
 from __future__ import annotations
 
@@ -123,15 +124,6 @@ async def watch(bus, fsm, states, phases: list[str], last: list[InterventionStat
                 await bus.get(
                     keys.intervention(RIG, "command"), InterventionState, payload=InterventionCommand(action="resume")
                 )
-
-
-async def test_the_straight_line_knocks_both_bottles(start_daemon, tmp_path: Path) -> None:
-    s, phases = await one_run(start_daemon, tmp_path, user=False)
-    assert phases[-3:] == ["approach", "execute", "done"] or phases[-2:] == ["execute", "done"], phases
-    rec = TrajectoryStore(tmp_path).load(s.sample)
-    assert rec.kind == "run" and rec.source == "nominal"
-    assert rec.knocked == ["C1", "D1"], rec.knocked  # B = 2, as the emulator measured it
-    assert rec.reward is not None and rec.reward < -2.0
 
 
 async def test_a_synthetic_user_corrects_the_run_and_no_bottle_falls(start_daemon, tmp_path: Path) -> None:
