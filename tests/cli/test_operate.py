@@ -2,7 +2,7 @@
 
 Three daemons as on a rig: the emulated arm (`wamrt emulate`), the WAM driver (`wamrt run`), and the host
 (store, intervention FSM, synthetic user, learner: `wamrt run`). Then, each as its own process: wait for
-the driver, Shift+Activate on the (emulated) pendant, wait until ACTIVE, a nominal run, a corrected run,
+the driver, Shift+Activate on the (emulated) pendant, wait until ACTIVE, a corrected run (the user corrects the first),
 learn with HGL, replay the learned trajectory; and the refusals an operator meets.
 """
 
@@ -35,11 +35,14 @@ def ok(*argv: str) -> str:
     return r.stdout.strip()
 
 
-def test_nominal_correction_learn_replay_with_cli_commands_only(start_daemon, tmp_path: Path) -> None:
+def test_correction_learn_replay_with_cli_commands_only(start_daemon, tmp_path: Path) -> None:
     can_port = free_port()
     emu = start_daemon(command=("emulate", "--port", str(can_port), *EMULATE_RT), rig=RIG)
     drv = start_daemon(nodes=driver_nodes({"arm1": can_port}), rig=RIG, connect=(emu.endpoint,))
     host_cfg = demo.host_config([emu.endpoint, drv.endpoint], tmp_path / "state", "synthetic", tmp_path, seed=3)
+    for node in host_cfg.nodes:  # the user corrects the first run (the demo's user watches one first: the
+        if node.kind == "skeleton":  # nominal run's B = 2 is checked end to end by tests/rig/test_demo.py)
+            node.options["source"]["watch_first"] = 0
     text = to_toml(host_cfg)
     host = start_daemon(
         nodes=text[text.index("[[nodes]]") :],
@@ -53,9 +56,6 @@ def test_nominal_correction_learn_replay_with_cli_commands_only(start_daemon, tm
     assert "ACTIVE" in ok("pendant", "activate", *c)
     state = json.loads(ok("arm", "arm1", "wait", "--until", "active", "--json", *c))
     assert state["safety"] == "ACTIVE" and state["fault"] is None
-
-    nominal = ok("trial", "start", "--wait", *c)
-    assert re.search(r"stored \S+ \(run\), B = 2 \(C1, D1\)", nominal), nominal  # the user watched
 
     corrected = ok("trial", "start", "--wait", "--json", *c)
     sample = json.loads(corrected)

@@ -1,7 +1,7 @@
 """The loop of the paper in real time: ``wamrt emulate`` (MuJoCo, bottles) in its own process; in this
 process the daemon's nodes: the WAM driver, the synthetic user as the skeleton source, the intervention FSM
 and the trajectory store. The emulator's bottles say what the runs knocked over. (The nominal run without a user,
-B = 2 as MuJoCo's bottles fall, is checked end to end by tests/cli/test_operate.py and tests/rig/test_demo.py.)"""
+B = 2 as MuJoCo's bottles fall, is checked end to end by tests/rig/test_demo.py.)"""
 
 from __future__ import annotations
 

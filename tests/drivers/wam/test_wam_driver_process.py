@@ -8,7 +8,7 @@ import contextlib
 import itertools
 import signal
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 
 import numpy as np
 from conftest import EMULATE_RT, free_port
@@ -70,8 +70,10 @@ class Driver:
         assert len(replies) == 1, replies
         return replies[0].msg, replies[0].error
 
-    async def stream(self, points: np.ndarray, rate: float = 10.0) -> list[ArmState]:
-        """Directional points at *rate* Hz; the arm's state after each."""
+    async def stream(
+        self, points: np.ndarray, rate: float = 10.0, until: Callable[[ArmState], bool] | None = None
+    ) -> list[ArmState]:
+        """Directional points at *rate* Hz; the arm's state after each (stopping early once *until* holds)."""
         pub = self.bus.publisher(keys.arm(RIG, "arm1", "target"), DirectionalPoint)
         out = []
         try:
@@ -81,6 +83,8 @@ class Driver:
                 s = await self.state()
                 assert s.fault is None and s.safety == "ACTIVE", (s.fault, s.message, s.loop)
                 out.append(s)
+                if until is not None and until(s):
+                    break
         finally:
             pub.close()
         return out
@@ -125,7 +129,11 @@ async def start_up_hold_target_stream_and_estop_recovery(emu, can_port: int) -> 
         assert np.abs(np.array(s.q) - q0).max() < 0.01, "holds against gravity"
         assert s.loop["cycles"] > 0 and s.loop["period_p50_ms"] > 0
 
-        states = await drv.stream(np.tile(TARGET, (150, 1)))  # a Cartesian target, streamed for 15 s
+        # a Cartesian target, streamed until the arm is within 5 mm (about 7 s from home; 20 s at most), then 2 s
+        states = await drv.stream(
+            np.tile(TARGET, (200, 1)), until=lambda s: np.linalg.norm(np.array(s.tool) - TARGET) < 0.005
+        )
+        states += await drv.stream(np.tile(TARGET, (20, 1)))
         errors = [np.linalg.norm(np.array(x.tool) - TARGET) for x in states]
         assert min(errors[-20:]) < 0.005, f"within 5 mm (as the driver's encoders see it): {errors[-5:]}"
 
@@ -258,10 +266,12 @@ async def test_one_owner_steers_and_a_second_publisher_is_rejected_and_counted(s
         async with driver_against(emu.endpoint, can_port) as drv:
             await drv.activate()
             pub = drv.bus.publisher(keys.arm(RIG, "arm1", "target"), DirectionalPoint)
-            for _ in range(130):  # the owner alone first: from home to its target
+            for _ in range(200):  # the owner alone first: from home to its target (about 7 s), 20 s at most
                 pub.put(drv.point(TARGET, source="owner"))
                 await asyncio.sleep(0.1)  # the stream's rate
-            s = await drv.state()
+                s = await drv.state()
+                if np.linalg.norm(np.array(s.tool) - TARGET) < 0.01:
+                    break
             assert np.linalg.norm(np.array(s.tool) - TARGET) < 0.02 and s.target_owner == "owner", s
             states = []
             for _ in range(40):  # 4 s: owner and rogue in turn
