@@ -7,7 +7,16 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from wamrt.learning.alignment import align, identity_params, normalise, normalise_paper, paper_affine, splines, warp
+from wamrt.learning.alignment import (
+    _paper_maps,
+    align,
+    identity_params,
+    normalise,
+    normalise_paper,
+    paper_affine,
+    splines,
+    warp,
+)
 
 
 def curve(t: np.ndarray) -> np.ndarray:
@@ -167,3 +176,31 @@ def test_compiled_descent_agrees_with_numpy_in_general_shapes(d, n_gaussians, n_
     np.testing.assert_allclose(a.warps, b.warps, atol=2e-3)
     if penalty <= 1e-3:  # so weak a penalty that a warp folds back (τ' < 0): the penalty term is in play
         assert warp(a.params, np.linspace(0, 1, n_eval), n_gaussians)[1].min() < 0
+
+
+def test_paper_maps_of_all_curves_are_paper_affine_of_each():
+    """align's eq. 6 maps for all curves at once (minima and ranges by reduceat) are paper_affine's bits."""
+    rng = np.random.default_rng(5)
+    ref = curve(np.linspace(0, 1, 80))
+    curves = [ref, *(curve(np.linspace(0, 1, n)) + rng.normal(0, 0.01, (n, 2)) for n in (50, 90, 120))]
+    curves.append(np.column_stack([np.full(40, 0.5), np.linspace(0.4, -0.4, 40)]))  # one coordinate flat
+    res = align(curves, 0, 60, normalisation="paper", max_iter=0)
+    starts = np.concatenate([[0], np.cumsum([len(c) for c in curves])[:-1]])
+    points = np.concatenate(curves)
+    low = np.minimum.reduceat(points, starts, axis=0)
+    scale, offset = _paper_maps(low, np.maximum.reduceat(points, starts, axis=0) - low, np.ptp(ref, axis=0))
+    for c, sc, off in zip(curves, scale, offset, strict=True):
+        expected = paper_affine(c, ref)
+        assert sc.tobytes() == expected[0].tobytes() and off.tobytes() == expected[1].tobytes()
+    assert np.array_equal(res.warps[0], res.times)
+
+
+def test_cached_constants_are_not_shared_out():
+    a = identity_params()
+    a[:] = 0.0  # the caller's own copy
+    assert np.any(identity_params() != 0.0)
+    t = np.linspace(0.0, 1.0, 33)
+    c = np.column_stack([t, t * t])
+    res = align([c, c[::-1].copy()], 0, 17, max_iter=3)
+    res.times[:] = -1.0
+    assert np.array_equal(align([c, c[::-1].copy()], 0, 17, max_iter=3).times, np.linspace(0.0, 1.0, 17))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wamrt.learning.dmp import DMP, fit, integrate, resample, rollout, rollout_map, weights
+from wamrt.learning.dmp import DMP, fit, fit_paths, integrate, resample, resample_many, rollout, rollout_map, weights
 
 Y0, G = np.array([0.5, 0.4]), np.array([0.5, -0.4])
 
@@ -63,3 +63,26 @@ def test_fit_reproduces_a_demonstration():
     both = fit(rmap, np.stack([demo, demo[:, ::-1]]))
     assert both.shape == (2, 2, dmp.n_params)
     np.testing.assert_allclose(both[0], theta)
+
+
+def test_resample_is_np_interp_bit_for_bit():
+    """The vectorised resampling gives np.interp's own bits (one call per coordinate), any lengths."""
+    rng = np.random.default_rng(7)
+    for n_src, n in ((1, 5), (2, 2), (4, 100), (100, 100), (137, 100), (61, 250), (250, 61)):
+        traj = rng.normal(size=(n_src, 2)).cumsum(axis=0)
+        expected = np.stack(
+            [np.interp(np.linspace(0, 1, n), np.linspace(0, 1, n_src), traj[:, j]) for j in range(2)], axis=1
+        )
+        assert resample(traj, n).tobytes() == expected.tobytes()
+        stack = np.stack([traj, traj[::-1]])
+        assert resample_many(stack, n)[1].tobytes() == resample(traj[::-1], n).tobytes()
+
+
+def test_fit_paths_is_fit_of_each_path_bit_for_bit():
+    rmap = rollout_map(DMP())
+    rng = np.random.default_rng(8)
+    paths = [np.linspace(Y0, G, 120) + rng.normal(0, 0.01, (120, 2)) for _ in range(6)]
+    for group in (paths, [*paths, paths[0][:90]]):  # one length; lengths that differ
+        got = fit_paths(rmap, group, Y0, G)
+        for p, row in zip(group, got, strict=True):
+            assert row.tobytes() == fit(rmap, resample(p, rmap.dmp.n_points), Y0, G).reshape(-1).tobytes()

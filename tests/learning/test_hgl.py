@@ -105,3 +105,33 @@ def test_given_rewards_replace_the_geometric_ones_and_the_default_is_unchanged(s
 def test_given_rewards_of_the_wrong_length_or_not_finite_are_refused(samples, rewards, match):
     with pytest.raises(ValueError, match=match):
         hgl(samples, SINGLE, rewards=rewards)
+
+
+@pytest.mark.parametrize("task", [SINGLE, DUAL], ids=["single", "dual"])
+def test_hgal_init_is_the_per_sample_fit_bit_for_bit(task):
+    """hgal_init's batched merge-and-fit gives the bits of merging and fitting each sample on its own."""
+    from wamrt.learning.al import ALConfig, hgal_init
+    from wamrt.learning.batch import params_of, task_model
+    from wamrt.learning.hgl import merged_samples
+    from wamrt.learning.reps import regularise, weighted_ml
+
+    samples = synthetic_samples(task, 6, np.random.default_rng(3))
+    res = hgl(samples, task)
+    config = ALConfig()
+    model = task_model(task, config.dmp)
+    arms = [a.arm for a in task.arms]
+    merged = {
+        arm: [
+            merge(s.arm(arm).original, res.aligned[arm][k], res.cut_min[arm], res.con_max[arm])
+            for k, s in enumerate(samples)
+        ]
+        for arm in arms
+    }
+    for arm in arms:
+        stacked = merged_samples(samples, res, arm)
+        assert stacked is not None and all(np.array_equal(a, b) for a, b in zip(stacked, merged[arm], strict=True))
+    fitted = np.stack([params_of(model, {arm: merged[arm][k] for arm in arms}) for k in range(len(samples))])
+    cov = regularise(weighted_ml(fitted, res.weights, config.unbiased)[1], config.floor)
+    mean, got = hgal_init(task, samples, res, config)
+    assert mean.tobytes() == params_of(model, res.trajectories).tobytes()
+    assert got.tobytes() == cov.tobytes()

@@ -119,7 +119,7 @@ def test_hgal_starts_from_the_measured_weights(pair) -> None:
     geo = worker.learn(request, arms_of(samples))
     # without measured rewards the worker's composition is al.hgal itself, draw for draw
     config = ALConfig(rollouts=6, updates=3)
-    _, ref = hgal(SINGLE, samples, config, np.random.default_rng(7), hgl_epsilon=0.5)
+    _, ref = hgal(SINGLE, samples, config, 7, hgl_epsilon=0.5)  # the seed: AL's own stream (SFC64)
     np.testing.assert_array_equal(np.asarray(geo["trajectories"]["arm1"]), ref.trajectories(SINGLE)["arm1"][0])
     measured = [{"id": "sample-a", "reward": float(geometric[0])}, {"id": "sample-b", "reward": geometric[1] - 1}]
     out = worker.learn(request, arms_of(samples), measured)

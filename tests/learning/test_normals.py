@@ -205,3 +205,39 @@ def test_no_jit_process_gives_the_same_numbers(tmp_path):
     assert r.returncode == 0, r.stderr
     mine = standard_normal_f32(np.random.default_rng(77), (3, 2 * CHUNK + 5, 2), engine="numba")
     assert np.array_equal(np.load(path).view(np.uint32), mine.view(np.uint32))
+
+
+@needs_numba
+@pytest.mark.parametrize("seed", [0, 5, [3, 1, 4]])
+def test_compiled_sfc64_words_are_numpys(seed):
+    """The compiled SFC64 gives numpy's SFC64 words and leaves the generator where random_raw leaves it."""
+    mine, ref = (np.random.Generator(np.random.SFC64(seed)) for _ in range(2))
+    mine.random(), ref.random()  # a float draw first: the state has moved on from the seed
+    for n in (1, 7, 1000, 0, 3):
+        assert np.array_equal(normals.words(mine, n, "numba"), ref.bit_generator.random_raw(n))
+    assert mine.integers(0, 2**64, 5, np.uint64).tolist() == ref.integers(0, 2**64, 5, np.uint64).tolist()
+    assert mine.random() == ref.random()
+
+
+@needs_numba
+def test_sfc64_normals_compiled_equal_reference_and_continue_the_stream():
+    shape = (3, CHUNK + 11)
+    a, b = (np.random.Generator(np.random.SFC64(21)) for _ in range(2))
+    assert np.array_equal(standard_normal_f32(a, shape, "numba"), standard_normal_f32(b, shape, "numpy"))
+    assert np.array_equal(standard_normal_f32(a, (9,), "auto"), standard_normal_f32(b, (9,), "numpy"))
+    assert a.random() == b.random()
+
+
+def test_sfc64_words_cross_check_a_hand_step():
+    """SFC64's step (w = a + b + counter; a = b ^ b >> 11; b = c + (c << 3); c = rotl(c, 24) + w) in Python
+    integers from numpy's own state gives numpy's next word."""
+    bits = np.random.SFC64(8)
+    a, b, c, count = (int(x) for x in bits.state["state"]["state"])
+    mask = 2**64 - 1
+    expected = []
+    for _ in range(4):
+        w = (a + b + count) & mask
+        count += 1
+        a, b, c = b ^ (b >> 11), (c + (c << 3)) & mask, ((((c << 24) | (c >> 40)) & mask) + w) & mask
+        expected.append(w)
+    assert bits.random_raw(4).tolist() == expected

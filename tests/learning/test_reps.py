@@ -99,11 +99,49 @@ def test_a_starting_eta_reaches_the_same_root(engine):
         np.testing.assert_allclose(warm.eta, cold.eta, rtol=1e-6)
 
 
+@pytest.mark.parametrize("k", [1, 2, 5, 20, 1000])
+def test_compiled_weights_equal_the_numpy_path(k):
+    """The compiled path (every step of weights_batch per set) against the numpy reference: ties at the top,
+    flat sets, a NaN, ε above log K, warm starts good and useless."""
+    pytest.importorskip("numba")
+    from wamrt.learning import jit
+
+    if jit.numba_module() is None:
+        pytest.skip("numba does not run here")
+    rng = np.random.default_rng(k)
+    batch = -rng.gamma(2.0, 0.05, (4, 6, k)) - (rng.random((4, 6, k)) < 0.3)
+    batch[0, 0] = -1.0  # flat
+    batch[0, 1, : k // 2 + 1] = 0.0  # tied best
+    batch[0, 2, 0] = np.nan
+    for epsilon in (0.3, 1.0, np.log(k) + 0.1):
+        for start in (None, np.full((4, 6), np.nan), np.abs(rng.normal(0.01, 0.02, (4, 6))), np.full((4, 6), -1.0)):
+            with np.errstate(invalid="ignore"):
+                ref = weights_batch(batch, epsilon, engine="numpy", start=start)
+            got = weights_batch(batch, epsilon, engine="numba", start=start)
+            assert got.p.shape == batch.shape and got.eta.shape == got.kl.shape == batch.shape[:-1]
+            np.testing.assert_allclose(got.p, ref.p, rtol=1e-9, atol=1e-15)
+            np.testing.assert_allclose(got.eta, ref.eta, rtol=1e-9)
+            np.testing.assert_allclose(got.kl, ref.kl, rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(got.p.sum(axis=-1), 1.0, rtol=1e-12)
+
+
 def test_inputs_are_not_mutated(returns):
     before = returns.copy()
     weights(returns, 0.5)
     weights_batch(returns[None], 0.5)
     np.testing.assert_array_equal(returns, before)
+
+
+def test_regularise_in_place_equals_the_sum():
+    cov = np.random.default_rng(3).normal(size=(3, 5, 5))
+    ref = regularise(cov, 0.02)
+    np.testing.assert_array_equal(ref, cov + (0.02**2 + 1e-10) * np.eye(5))
+    out = np.empty_like(cov)
+    assert regularise(cov, 0.02, out=out) is out
+    np.testing.assert_array_equal(out, ref)
+    same = cov.copy()
+    regularise(same, 0.02, out=same)  # in place
+    np.testing.assert_array_equal(same, ref)
 
 
 def test_weighted_ml_matches_numpy():

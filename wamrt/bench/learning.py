@@ -88,7 +88,7 @@ def _al_ratio(task_name: str, sims: int, rollouts: int, updates: int, seed: int)
     batched = time.process_time() - c0
     c0 = time.process_time()
     for s in range(sims):
-        al_reference(t, config, np.random.default_rng([seed, s]))
+        al_reference(t, config, [seed, s])
     plain = time.process_time() - c0
     return {"sims": sims, "rollouts": rollouts, "updates": updates, "batched_s": batched, "plain_s": plain,
             "speedup": plain / max(batched, 1e-12)}  # fmt: skip

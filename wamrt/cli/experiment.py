@@ -238,9 +238,7 @@ def fig10(args: argparse.Namespace) -> dict[str, Any]:
             task = task_by_name(name)
             people = _novice_users(task, users, args.seed, max(TABLE1_TRIALS), 10)
             al_curves = {
-                k: al(task, v.al_config(k, args.updates), np.random.default_rng([args.seed, 11, k]), users)
-                .curve.mean(axis=0)
-                .tolist()
+                k: al(task, v.al_config(k, args.updates), [args.seed, 11, k], users).curve.mean(axis=0).tolist()
                 for k in ks
             }
             hgl_levels, hgal_curves = {}, {}
@@ -252,7 +250,7 @@ def fig10(args: argparse.Namespace) -> dict[str, Any]:
                     cfg = v.al_config(20, args.updates)
                     starts = [hgal_init(task, p[:n], f, cfg) for p, f in zip(people, firsts, strict=True)]
                     mean, cov = np.stack([m for m, _ in starts]), np.stack([c for _, c in starts])
-                    res = al(task, cfg, np.random.default_rng([args.seed, 12, n]), users, mean, cov)
+                    res = al(task, cfg, [args.seed, 12, n], users, mean, cov)
                     hgal_curves[n] = res.curve.mean(axis=0).tolist()
             panels[name] = {"al": al_curves, "hgal": hgal_curves, "hgl": hgl_levels}
             bar.step(note=f"{v.name} {name}")
@@ -313,7 +311,7 @@ def fig11(args: argparse.Namespace) -> dict[str, Any]:
             first = v.hgl(samples, task)
             learned = {"HGL": first.trajectories}
             rewards = {"HGL": first.reward}
-            res = al(task, v.al_config(FIG11_AL_ROLLOUTS, args.updates), np.random.default_rng([args.seed, 21]), sims)
+            res = al(task, v.al_config(FIG11_AL_ROLLOUTS, args.updates), [args.seed, 21], sims)
             best = int(np.argmax(res.reward))
             learned["AL"] = {k: p[best] for k, p in res.trajectories(task).items()}
             rewards["AL"] = float(res.reward[best])

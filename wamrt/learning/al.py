@@ -25,6 +25,7 @@ from wamrt.task import Task
 
 from . import reps
 from .batch import (
+    DIMS,
     TaskModel,
     evaluate_params,
     evaluate_rows,
@@ -34,11 +35,11 @@ from .batch import (
     task_model,
     trajectories,
 )
-from .dmp import DMP
-from .hgl import HGLOptions, HGLResult, hgl, merge
+from .dmp import DMP, fit_paths
+from .hgl import HGLOptions, HGLResult, hgl, merge, merged_samples
 from .reward import evaluate
 
-Seed = int | np.random.Generator | np.random.SeedSequence | None
+Seed = int | Sequence[int] | np.random.Generator | np.random.SeedSequence | None
 BLOCK_COLUMNS = 16384  # rollouts sampled, evaluated and refitted together (several simulations per block)
 
 
@@ -88,7 +89,12 @@ class ALResult:
 
 
 def generator(seed: Seed) -> np.random.Generator:
-    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    """AL's random stream: a Generator passed in as it is, else SFC64 seeded by *seed* (an int, a sequence of
+    ints, a SeedSequence or None). SFC64 because the compiled normals generate its words themselves, about 3×
+    faster than any bit generator's ``random_raw`` (:func:`wamrt.learning.normals.words`)."""
+    if isinstance(seed, np.random.Generator):
+        return seed
+    return np.random.Generator(np.random.SFC64(seed))
 
 
 def _cholesky(cov: np.ndarray) -> np.ndarray:
@@ -139,8 +145,8 @@ def al(
             rewards = evaluate_rows(model, theta.reshape(n * k, d))[0].reshape(n, k)  # eq. 5
             w = reps.weights_batch(rewards, config.epsilon, start=eta[b])  # eq. 3, from the last update's η
             eta[b] = w.eta
-            mu[b], sigma[b] = reps.weighted_ml(theta, w.p, config.unbiased)
-            sigma[b] = reps.regularise(sigma[b], config.floor)
+            mean_b, cov_b = reps.weighted_ml(theta, w.p, config.unbiased)
+            mu[b], sigma[b] = mean_b, reps.regularise(cov_b, config.floor, out=cov_b)
             rollout_reward[b, u] = rewards.mean(axis=1)
         curve[:, u + 1], knocked = evaluate_params(model, mu.T)
     return ALResult(mu, sigma, curve, rollout_reward, knocked, config)
@@ -195,13 +201,28 @@ def hgal_init(
     that HGAL from one user trial still explores, with or without a floor.
     """
     model = task_model(task, config.dmp)
-    mean = params_of(model, result.trajectories)
-    arms = [a.arm for a in task.arms]
+    k = len(samples)
+    stacks = [merged_samples(samples, result, a.arm) for a in task.arms]
+    known = [s for s in stacks if s is not None]
+    if len(known) == len(stacks):
+        # per arm, rows j < K: sample j's trajectory (eq. 4 with its aligned segment), row K: HGL's own, fitted
+        # together (params_of's resampling and fit, the same bits)
+        parts = []
+        for i, (a, s) in enumerate(zip(task.arms, known, strict=True)):
+            arm = slice(DIMS * i, DIMS * (i + 1))
+            paths = [*s[..., :DIMS], result.trajectories[a.arm][:, :DIMS]]
+            parts.append(fit_paths(model.rmap, paths, model.starts[arm], model.goals[arm]))
+        theta = np.concatenate(parts, axis=1)  # (K + 1, D)
+        mean, fitted = theta[k].copy(), theta[:k]
+    else:  # originals of different lengths: one sample at a time
+        mean = params_of(model, result.trajectories)
+        arms = [a.arm for a in task.arms]
 
-    def merged(k: int, arm: str) -> np.ndarray:  # eq. 4 with sample k's aligned segment
-        return merge(samples[k].arm(arm).original, result.aligned[arm][k], result.cut_min[arm], result.con_max[arm])
+        def merged(j: int, arm: str) -> np.ndarray:  # eq. 4 with sample j's aligned segment
+            cut, con = result.cut_min[arm], result.con_max[arm]
+            return merge(samples[j].arm(arm).original, result.aligned[arm][j], cut, con)
 
-    fitted = np.stack([params_of(model, {arm: merged(k, arm) for arm in arms}) for k in range(len(samples))])
+        fitted = np.stack([params_of(model, {arm: merged(j, arm) for arm in arms}) for j in range(k)])
     _, cov = reps.weighted_ml(fitted, result.weights, config.unbiased)
     if len(samples) < 2 or not np.trace(cov) > 0:
         cov = config.sigma0**2 * np.eye(model.dim)

@@ -28,13 +28,14 @@ the warp's two time bases in one matrix product and the gradient's in another.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, TypedDict
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.linalg import solve_banded
+from scipy.linalg.lapack import dgtsv as _gtsv
 from scipy.special import erf
 
 from . import jit
@@ -107,8 +108,12 @@ def paper_affine(curve: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, 
       (p − m_k)·r_1/r_k is taken as 0 (its limit as the curve flattens), leaving p̂ = m_k/r_1 (scale 0).
     """
     c, ref = np.asarray(curve, dtype=float), np.asarray(reference, dtype=float)
-    m_k, r_k = c.min(axis=0), np.ptp(c, axis=0)
-    r_1 = np.ptp(ref, axis=0)
+    return _paper_maps(c.min(axis=0), np.ptp(c, axis=0), np.ptp(ref, axis=0))
+
+
+def _paper_maps(m_k: np.ndarray, r_k: np.ndarray, r_1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`paper_affine` from the curves' minima m_k and ranges r_k (..., d) and the reference's ranges r_1
+    (d,): any number of curves at once, element by element the same operations."""
     ref_flat, flat = r_1 <= FLAT, r_k <= FLAT
     scale = np.where(ref_flat | flat, 0.0, 1.0 / np.where(flat, 1.0, r_k))
     offset = np.where(ref_flat, 0.0, m_k / np.where(ref_flat, 1.0, r_1) - scale * m_k)
@@ -154,9 +159,54 @@ def warp_basis(t: np.ndarray, n: int = N_GAUSSIANS, width: float = 1.0) -> tuple
 
 def identity_params(n: int = N_GAUSSIANS) -> np.ndarray:
     """Gaussian weights whose warp is (nearly) the identity: least squares of Σ a_j φ_j(t) = 1."""
+    return _identity_params(n).copy()
+
+
+@functools.lru_cache(maxsize=16)
+def _identity_params(n: int) -> np.ndarray:
     t = np.linspace(0.0, 1.0, 201)
     phi, _, _ = warp_basis(t, n)
-    return np.linalg.lstsq(phi, np.ones_like(t), rcond=None)[0]
+    a = np.linalg.lstsq(phi, np.ones_like(t), rcond=None)[0]
+    a.flags.writeable = False
+    return a
+
+
+@functools.lru_cache(maxsize=256)
+def _grid_basis(n_points: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The grid t = linspace(0, 1, n_points) and :func:`warp_basis` on it (φ, Φ, Φ(1)), made once (read-only)."""
+    t = np.linspace(0.0, 1.0, n_points)
+    out = (t, *warp_basis(t, n))
+    for x in out:
+        x.flags.writeable = False
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class _Descent:
+    """The constants of :func:`align`'s cost for (n_eval, n_gaussians): the grid, the warp's bases, the identity
+    warp's weights and the preconditioner. Kept writeable (the compiled descent takes writeable arrays) and
+    private: nothing writes them."""
+
+    t: np.ndarray  # (n,) evaluation times
+    phi: np.ndarray  # (n, J) φ_j(t)
+    big_phi: np.ndarray  # (n, J) Φ_j(t)
+    total: np.ndarray  # (J,) Φ_j(1)
+    basis_t: np.ndarray  # (J, 2n): τ·norm | τ'·norm
+    basis_g: np.ndarray  # (2n, J)
+    start: np.ndarray  # (J,) the identity warp's weights
+    pre: np.ndarray  # (J, J) the metric: pinv of the Gram matrix of ∂τ/∂a at the identity warp
+
+
+@functools.lru_cache(maxsize=16)
+def _descent(n_eval: int, n_gaussians: int) -> _Descent:
+    t = np.linspace(0.0, 1.0, n_eval)
+    phi, big_phi, total = warp_basis(t, n_gaussians)
+    basis_t = np.ascontiguousarray(np.concatenate([big_phi, phi], axis=0).T)  # (J, 2n): τ·norm | τ'·norm
+    basis_g = np.ascontiguousarray(basis_t.T)  # (2n, J)
+    a = _identity_params(n_gaussians)
+    jac = (big_phi - t[:, None] * total) / (a @ total)
+    pre = np.linalg.pinv(jac.T @ jac / n_eval, rcond=1e-4)
+    return _Descent(t, phi, big_phi, total, basis_t, basis_g, np.array(a), pre)
 
 
 def warp(a: np.ndarray, t: np.ndarray, n: int = N_GAUSSIANS) -> tuple[np.ndarray, np.ndarray]:
@@ -173,6 +223,8 @@ class Splines:
 
     Curve k's interval i (of ``segments[k]``) is row ``offsets[k] + i`` of ``coef`` (rows, 4, d): with v ∈ [0, 1]
     the position in the interval, c(t) = a0 + v·(a1 + v·(a2 + v·a3)) and c'(t) = (a1 + v·(2a2 + 3v·a3))·segments.
+    :func:`splines` makes ``coef`` a view of a (4, d, rows) array (:attr:`coef_t`): the layout of the sums over
+    points.
     """
 
     coef: np.ndarray
@@ -187,12 +239,18 @@ class Splines:
         i = np.minimum(pos.astype(np.int64), (seg - 1)[:, None])
         return i + off[:, None], pos - i
 
+    @property
+    def coef_t(self) -> np.ndarray:
+        """``coef`` as (4, d, rows)."""
+        return self.coef.transpose(1, 2, 0)
+
     def __call__(self, tau: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
         """Positions (K', n, d) at times tau (K', n)."""
         idx, v = self.rows(tau, which)
-        c = self.coef[idx]  # (K', n, 4, d)
-        v = v[..., None]
-        return c[..., 0, :] + v * (c[..., 1, :] + v * (c[..., 2, :] + v * c[..., 3, :]))
+        ct = self.coef_t
+        c = np.take(ct.reshape(-1, ct.shape[2]), idx, axis=1).reshape(*ct.shape[:2], *idx.shape)  # (4, d, K', n)
+        at = c[0] + v * (c[1] + v * (c[2] + v * c[3]))  # (d, K', n)
+        return np.ascontiguousarray(np.moveaxis(at, 0, -1))
 
 
 def splines(curves: Sequence[np.ndarray]) -> Splines:
@@ -204,45 +262,48 @@ def splines(curves: Sequence[np.ndarray]) -> Splines:
     n = np.array([len(c) for c in curves])
     seg = n - 1
     offsets = np.concatenate([[0], np.cumsum(seg)[:-1]])
-    coef = np.empty((int(seg.sum()), 4, d))
+    coef_t = np.empty((4, d, int(seg.sum())))
+    coef = coef_t.transpose(2, 0, 1)  # (rows, 4, d)
     big = np.flatnonzero(n >= 4)
     if big.size:
-        y = np.concatenate([curves[k] for k in big])  # (S, d)
+        every = big.size == len(curves)
+        y = np.concatenate([c.T for c in (curves if every else [curves[k] for k in big])], axis=1)  # (d, S)
         ns = n[big]
         starts = np.concatenate([[0], np.cumsum(ns)[:-1]])
         ends = starts + ns - 1
-        h_inv = np.repeat((ns - 1).astype(float), ns - 1)  # 1/h per interval
-        inner = np.ones(len(y), dtype=bool)
-        inner[ends] = False
-        m = np.diff(y, axis=0)[inner[:-1]] * h_inv[:, None]  # interval slopes (S − blocks, d)
-        m_start = np.concatenate([[0], np.cumsum(ns - 1)[:-1]])  # each block's first interval in m
+        # per interval of the points (S − 1 of them, one from each block's end to the next's start, ignored):
+        # 1/h and the slope m; each value below is computed for every interval, then the blocks' own are kept
+        within = np.ones(y.shape[1] - 1, dtype=bool)
+        within[ends[:-1]] = False
+        h_inv = np.ones(y.shape[1] - 1)
+        h_inv[within] = np.repeat((ns - 1).astype(float), ns - 1)
+        m = np.diff(y, axis=1) * h_inv  # (d, S − 1)
         # the slope system in scipy's form divided by h: s_{i−1} + 4 s_i + s_{i+1} = 3 (m_{i−1} + m_i), and the
-        # not-a-knot ends s_0 + 2 s_1 = (5 m_0 + m_1)/2, 2 s_{N−2} + s_{N−1} = (m_{N−3} + 5 m_{N−2})/2
-        ab = np.empty((3, len(y)))
-        ab[0], ab[1], ab[2] = 1.0, 4.0, 1.0  # upper (row j − 1, col j), diagonal, lower (row j + 1, col j)
+        # not-a-knot ends s_0 + 2 s_1 = (5 m_0 + m_1)/2, 2 s_{N−2} + s_{N−1} = (m_{N−3} + 5 m_{N−2})/2; solved as
+        # scipy's solve_banded((1, 1), ...) does: LAPACK's gtsv on the three diagonals
+        size = y.shape[1]
+        du, diag, dl = np.ones(size - 1), np.full(size, 4.0), np.ones(size - 1)  # row j: s_{j+1}, s_j, s_{j−1}
+        diag[starts], diag[ends] = 1.0, 1.0
+        du[starts], dl[ends - 1] = 2.0, 2.0
+        du[ends[:-1]] = 0.0  # no coupling across blocks
+        dl[ends[:-1]] = 0.0
         rhs = np.empty_like(y)
-        interior = np.flatnonzero(inner & ~np.isin(np.arange(len(y)), starts))
-        block = np.searchsorted(starts, interior, side="right") - 1
-        local = interior - starts[block] + m_start[block]  # index of m_i for row i (m_{i−1} just before)
-        rhs[interior] = 3.0 * (m[local - 1] + m[local])
-        ab[1, starts], ab[1, ends] = 1.0, 1.0
-        ab[0, starts + 1], ab[2, ends - 1] = 2.0, 2.0
-        ab[0, starts[1:]] = 0.0  # no coupling across blocks
-        ab[2, ends[:-1]] = 0.0
-        ab[0, 0], ab[2, -1] = 0.0, 0.0
-        rhs[starts] = 0.5 * (5.0 * m[m_start] + m[m_start + 1])
-        last = m_start + ns - 2  # each block's last interval
-        rhs[ends] = 0.5 * (m[last - 1] + 5.0 * m[last])
-        slopes = solve_banded((1, 1), ab, rhs, overwrite_ab=True, overwrite_b=True, check_finite=False)
+        rhs[:, 1:-1] = 3.0 * (m[:, :-1] + m[:, 1:])  # the interior rows (the blocks' first and last are set next)
+        rhs[:, starts] = 0.5 * (5.0 * m[:, starts] + m[:, starts + 1])
+        rhs[:, ends] = 0.5 * (m[:, ends - 2] + 5.0 * m[:, ends - 1])
+        *_, slopes, info = _gtsv(dl, diag, du, rhs.T, 1, 1, 1, 1)  # (S, d), in rhs's memory
+        if info != 0:
+            raise np.linalg.LinAlgError("singular spline system")
         # Hermite form per interval in the local variable v = (t − t_i)/h: a1 = h s_i, a2 = h (3m − 2s_i − s_{i+1}),
         # a3 = h (s_i + s_{i+1} − 2m)
-        h = 1.0 / h_inv[:, None]
-        s0, s1 = slopes[:-1][inner[:-1]], slopes[1:][inner[:-1]]
-        rows = np.concatenate([np.arange(offsets[k], offsets[k] + seg[k]) for k in big])
-        coef[rows, 0] = y[:-1][inner[:-1]]
-        coef[rows, 1] = h * s0
-        coef[rows, 2] = h * (3.0 * m - 2.0 * s0 - s1)
-        coef[rows, 3] = h * (s0 + s1 - 2.0 * m)
+        h = 1.0 / h_inv
+        s0, s1 = slopes.T[:, :-1], slopes.T[:, 1:]
+        pieces = np.stack([y[:, :-1], h * s0, h * (3.0 * m - 2.0 * s0 - s1), h * (s0 + s1 - 2.0 * m)])
+        if every:
+            np.compress(within, pieces, axis=2, out=coef_t)
+        else:
+            rows = np.concatenate([np.arange(offsets[k], offsets[k] + seg[k]) for k in big])
+            coef_t[:, :, rows] = pieces[:, :, within]
     for k in np.flatnonzero(n < 4):  # 2 points: the line; 3: the parabola (CubicSpline's not-a-knot cases)
         if n[k] < 2:
             raise ValueError("a curve to align needs at least 2 points")
@@ -291,29 +352,32 @@ def align(
     n_out = len(ref) if n_out is None else n_out
     k = len(curves)
     spl = splines(curves if ref_idx is not None else [*curves, ref])
-    t = np.linspace(0.0, 1.0, n_eval)
-    # eq. 6 as an affine map per curve, applied to the spline coefficients (the spline of the mapped points)
+    const = _descent(n_eval, n_gaussians)
+    t = const.t
+    # eq. 6 as an affine map per curve (K, d), applied to the spline coefficients (the spline of the mapped points)
     if normalisation == "isotropic":  # one centre and scale for every curve
         mean, spread = reference_frame(ref)
-        d = ref.shape[1]
-        maps = [(np.full(d, 1.0 / spread), -mean / spread)] * (k + 1)
-    else:  # eq. 6 as printed: each curve's own per-coordinate map, from its points (step 2)
-        maps = [affine(c, ref, normalisation) for c in curves] + [affine(ref, ref, normalisation)]
-    scale = np.repeat(np.stack([sc for sc, _ in maps[:k]]), spl.segments[:k], axis=0)  # (rows of curves, d)
-    shift = np.repeat(np.stack([off for _, off in maps[:k]]), spl.segments[:k], axis=0)
+        maps = np.full((k, ref.shape[1]), 1.0 / spread), np.broadcast_to(-mean / spread, (k, ref.shape[1]))
+        ref_map = maps[0][0], maps[1][0]
+    else:  # eq. 6 as printed: each curve's own per-coordinate map, from its points (step 2), all at once
+        starts = np.concatenate([[0], np.cumsum([len(c) for c in curves])[:-1]])
+        points = np.concatenate(curves)
+        low = np.minimum.reduceat(points, starts, axis=0)  # each curve's minimum and range (np.ptp) per coordinate
+        spans = np.maximum.reduceat(points, starts, axis=0) - low
+        r_1 = np.ptp(ref, axis=0)
+        maps = _paper_maps(low, spans, r_1)
+        ref_map = _paper_maps(ref.min(axis=0), r_1, r_1)
     rows = int(spl.segments[:k].sum())
-    coef = spl.coef[:rows] * scale[:, None, :]
-    coef[:, 0] += shift
-    d = coef.shape[2]
-    coef_t = np.ascontiguousarray(coef.transpose(1, 2, 0)).reshape(4 * d, rows)  # (component, row): gathers
+    coef_t = spl.coef_t[:, :, :rows] * np.repeat(maps[0].T, spl.segments[:k], axis=1)  # (4, d, rows of curves)
+    coef_t[0] += np.repeat(maps[1].T, spl.segments[:k], axis=1)
+    d = coef_t.shape[1]
+    coef_t = coef_t.reshape(4 * d, rows)  # (component, row): gathers
     which_ref = np.array([ref_idx if ref_idx is not None else k])
-    target = (spl(t[None], which_ref)[0] * maps[-1][0] + maps[-1][1]).T[:, None, :]  # (d, 1, n)
+    target = (spl(t[None], which_ref)[0] * ref_map[0] + ref_map[1]).T[:, None, :]  # (d, 1, n)
     seg_f = spl.segments[:k].astype(float)
     last = spl.segments[:k] - 1
     offsets = spl.offsets[:k]
-    phi, big_phi, total = warp_basis(t, n_gaussians)
-    basis_t = np.ascontiguousarray(np.concatenate([big_phi, phi], axis=0).T)  # (J, 2n): τ·norm | τ'·norm
-    basis_g = np.ascontiguousarray(basis_t.T)  # (2n, J)
+    total, basis_t, basis_g = const.total, const.basis_t, const.basis_g  # eq. 7's bases (J, 2n), (2n, J)
 
     def cost_grad(a: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Eq. 8 and its gradient for the curves *idx* with Gaussian weights a (len(idx), J)."""
@@ -337,12 +401,8 @@ def align(
         grad = (weights @ basis_g - (weights * both).sum(axis=1)[:, None] * total) / norm[:, None]
         return cost, grad
 
-    a = np.tile(identity_params(n_gaussians), (k, 1))
-    if precondition:
-        jac = (big_phi - t[:, None] * total) / (a[0] @ total)
-        pre = np.linalg.pinv(jac.T @ jac / n_eval, rcond=1e-4)
-    else:
-        pre = np.eye(n_gaussians)
+    a = np.tile(const.start, (k, 1))
+    pre = const.pre if precondition else np.eye(n_gaussians)  # pinv of the Gram matrix of ∂τ/∂a at the identity
     frozen = np.zeros(k, dtype=bool)
     if ref_idx is not None:
         frozen[ref_idx] = True
@@ -378,13 +438,12 @@ def align(
             # a stationary point: the first-order decrease of a unit step along −P·g is negligible
             flat = better & ((new_grad * (new_grad @ pre)).sum(axis=1) < gtol * np.maximum(new_cost, 1e-300))
             frozen[idx[small | flat]] = True
-    times = np.linspace(0.0, 1.0, n_out)
-    tau_out, _ = warp(a, times, n_gaussians)
-    tau_out = np.clip(tau_out, 0.0, 1.0)
+    times, _, big_phi_out, total_out = _grid_basis(n_out, n_gaussians)
+    tau_out = np.clip((a @ big_phi_out.T) / (a @ total_out)[:, None], 0.0, 1.0)  # eq. 7: τ at the output times
     if ref_idx is not None:
         tau_out[ref_idx] = times
     aligned = spl(tau_out, everyone)
-    return Alignment(aligned, tau_out, times, cost_before, cost, a, it)
+    return Alignment(aligned, tau_out, times.copy(), cost_before, cost, a, it)
 
 
 # --- the descent as compiled loops (numba) ----------------------------------------------------------------------

@@ -71,9 +71,22 @@ class TaskModel:
         return self.n_coords * self.n_params
 
 
+_BY_OBJECT: dict[tuple[int, DMP], tuple[Task, TaskModel]] = {}  # the last few tasks asked for, by identity
+
+
 def task_model(task: Task, dmp: DMP | None = None) -> TaskModel:
-    """The (cached) model of *task* with the DMP constants *dmp* (default :class:`DMP`)."""
-    return _task_model(repr(task), task, dmp or DMP())
+    """The (cached) model of *task* with the DMP constants *dmp* (default :class:`DMP`).
+
+    Looked up first by the Task object (a Task is frozen; the entry holds it, so its id is not reused), then by
+    its repr, which takes about 0.4 ms: more than a small HGAL start costs."""
+    dmp = dmp or DMP()
+    key = (id(task), dmp)
+    hit = _BY_OBJECT.get(key)
+    if hit is None or hit[0] is not task:
+        if len(_BY_OBJECT) >= 16:
+            _BY_OBJECT.clear()
+        hit = _BY_OBJECT[key] = (task, _task_model(repr(task), task, dmp))
+    return hit[1]
 
 
 @functools.lru_cache(maxsize=16)

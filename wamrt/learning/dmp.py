@@ -20,6 +20,7 @@ path, and a rollout that stops short of B would otherwise look better).
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal, overload
 
@@ -151,11 +152,54 @@ def rollout(rmap: RolloutMap, y0: np.ndarray, g: np.ndarray, theta: np.ndarray) 
     return rmap.base(y0, g) + np.swapaxes(theta @ rmap.basis.T, -1, -2)
 
 
+@functools.lru_cache(maxsize=256)
+def _grid(n: int) -> np.ndarray:
+    """``np.linspace(0, 1, n)``, made once per n (read-only)."""
+    g = np.linspace(0.0, 1.0, n)
+    g.flags.writeable = False
+    return g
+
+
+@functools.lru_cache(maxsize=256)
+def _stencil(n_src: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What ``np.interp(linspace(0, 1, n), linspace(0, 1, n_src), ·)`` does at each output point, once per
+    (n_src, n): the source interval j (n,), the offset x − x_j, the interval width x_{j+1} − x_j (both (n,)), and
+    where the output is the source point y_j itself (x on x_j, or past the last source point: np.interp's cases).
+    """
+    src, dst = _grid(n_src), _grid(n)
+    j = np.searchsorted(src, dst, side="right") - 1  # src[j] ≤ x < src[j + 1] (np.interp's binary search)
+    exact = (j < 0) | (j >= n_src - 1)
+    j = np.clip(j, 0, n_src - 1)
+    exact |= src[j] == dst
+    nxt = np.minimum(j + 1, n_src - 1)
+    out = (j, dst - src[j], np.where(exact, 1.0, src[nxt] - src[j]), exact)  # (no width where y_j is taken)
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
+def resample_many(trajs: np.ndarray, n: int) -> np.ndarray:
+    """:func:`resample` of every trajectory of a stack (..., N, d) → (..., n, d), the same bits as one
+    ``np.interp`` per trajectory and coordinate: y_j + (y_{j+1} − y_j)/(x_{j+1} − x_j)·(x − x_j), the slope and
+    the product in that order, and y_j itself where x is x_j (or beyond the last source point)."""
+    trajs = np.asarray(trajs, dtype=float)
+    if trajs.shape[-2] < 2 or not np.isfinite(trajs).all():  # np.interp's own NaN and one-point rules
+        flat = trajs.reshape(-1, *trajs.shape[-2:])
+        return np.stack([resample(t, n) for t in flat]).reshape(*trajs.shape[:-2], n, trajs.shape[-1])
+    j, off, width, exact = _stencil(trajs.shape[-2], n)
+    y0 = trajs[..., j, :]
+    nxt = np.minimum(j + 1, trajs.shape[-2] - 1)
+    slope = (trajs[..., nxt, :] - y0) / width[:, None]
+    out = slope * off[:, None] + y0
+    return np.where(exact[:, None], y0, out)
+
+
 def resample(traj: np.ndarray, n: int) -> np.ndarray:
     """Linear resampling of (N, d) points, equally spaced in time, to n points over the same time span."""
     traj = np.asarray(traj, dtype=float)
-    src = np.linspace(0.0, 1.0, len(traj))
-    dst = np.linspace(0.0, 1.0, n)
+    if len(traj) >= 2 and np.isfinite(traj).all():
+        return resample_many(traj, n)
+    src, dst = _grid(len(traj)), _grid(n)
     return np.stack([np.interp(dst, src, traj[:, j]) for j in range(traj.shape[1])], axis=1)
 
 
@@ -172,6 +216,19 @@ def fit(rmap: RolloutMap, traj: np.ndarray, y0: np.ndarray | None = None, g: np.
     g = traj[..., -1, :] if g is None else np.asarray(g, dtype=float)
     resid = traj - rmap.base(y0, g)
     return np.swapaxes(rmap.fit_matrix @ resid, -1, -2)
+
+
+def fit_paths(rmap: RolloutMap, paths: Sequence[np.ndarray], y0: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """``fit(rmap, resample(p, n_points), y0, g).reshape(-1)`` for each path p (N_k, d), stacked (K, d·P): the
+    same bits, with one resampling of all paths of one length (:func:`resample_many`) and one batched product
+    (the same matrix product per path)."""
+    n = rmap.dmp.n_points
+    stack = [np.asarray(p, dtype=float) for p in paths]
+    if len({p.shape for p in stack}) == 1:
+        traj = resample_many(np.stack(stack), n)
+    else:
+        traj = np.stack([resample(p, n) for p in stack])
+    return fit(rmap, traj, y0, g).reshape(len(stack), -1)
 
 
 def weights(rmap: RolloutMap, theta: np.ndarray) -> np.ndarray:

@@ -30,6 +30,7 @@ from wamrt.sample import Sample
 from wamrt.task import Task
 from wamrt.task import task as task_by_name
 
+from . import heap
 from .al import ALConfig, al, hgal_init
 from .hgl import HGLOptions, geometric_rewards, hgl
 from .variants import WAMRT, Variant
@@ -258,7 +259,7 @@ def _run_share(job: dict[str, Any]) -> dict[str, Any]:
     task = task_by_name(job["task"])
     config = replace(job["config"], rollouts=job["k"], updates=job["updates"])
     t0, c0 = time.perf_counter(), time.process_time()
-    res = al(task, config, np.random.default_rng(job["seed"]), job["sims"], job.get("mean"), job.get("cov"))
+    res = al(task, config, job["seed"], job["sims"], job.get("mean"), job.get("cov"))
     return {
         "success": res.success.tolist(),
         "reward": res.reward.tolist(),
@@ -352,12 +353,15 @@ def _dispatch(job: dict[str, Any]) -> Any:
 
 
 def warm_up() -> None:
-    """Load (or compile, the first time on a machine) the compiled rollout kernel, alignment and normals."""
-    from . import alignment, batch, normals
+    """Load (or compile, the first time on a machine) the compiled rollout kernel, alignment, normals and REPS
+    loops, and keep freed memory mapped (:mod:`.heap`)."""
+    from . import alignment, batch, normals, reps
 
+    heap.keep_freed_memory()
     batch.warm_up()
     alignment.warm_up()
     normals.warm_up()
+    reps.warm_up()
 
 
 @contextlib.contextmanager
@@ -365,6 +369,7 @@ def worker_pool(workers: int) -> Iterator[Executor | None]:
     """A process pool of *workers* (None for one) whose workers run BLAS single-threaded and start by loading the
     compiled kernels (:func:`warm_up`); reuse it across tables."""
     if workers <= 1:
+        heap.keep_freed_memory()  # this process runs the jobs
         yield None
         return
     names = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")

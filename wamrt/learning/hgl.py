@@ -70,6 +70,23 @@ def merge(original: np.ndarray, segment: np.ndarray, cut_min: int, con_max: int)
     return np.concatenate([original[:cut_min], np.asarray(segment, dtype=float), original[con_max + 1 :]])
 
 
+def merged_samples(samples: Sequence[Sample], result: HGLResult, arm: str) -> np.ndarray | None:
+    """Eq. 4 for every sample k of *arm* with its own aligned segment instead of the weighted mean, stacked
+    (K, N, d): original_k[:I_cut,min] ++ aligned_k ++ original_k[I_con,max + 1:] (HGAL's samples,
+    docs/learning.md §6; the same values as :func:`merge`). None if the originals differ in shape."""
+    cut, con, aligned = result.cut_min[arm], result.con_max[arm], result.aligned[arm]
+    originals = [s.arm(arm).original for s in samples]
+    if len({o.shape for o in originals}) != 1:
+        return None
+    m, d = originals[0].shape
+    n = aligned.shape[1]
+    out = np.empty((len(originals), cut + n + m - con - 1, d))
+    for o, row in zip(originals, out, strict=True):
+        row[:cut], row[cut + n :] = o[:cut], o[con + 1 :]
+    out[:, cut : cut + n] = aligned
+    return out
+
+
 def geometric_rewards(samples: Sequence[Sample], task: Task) -> np.ndarray:
     """Eq. 5 of each sample's points (K,): the reward HGL weights by when it is given none."""
     arms = [a.arm for a in task.arms]

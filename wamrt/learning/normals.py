@@ -123,7 +123,33 @@ def _normals_loop(bits: np.ndarray, out: np.ndarray) -> None:  # pragma: no cove
         out[i] = np.float32(z if q < 0.0 else -z)
 
 
+def _sfc64_loop(state: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled by numba
+    """The next ``len(out)`` words of SFC64 (C. Doty-Humphrey's small fast chaotic generator, numpy's
+    ``SFC64``) from ``state`` = (a, b, c, counter), advanced in place: numpy's ``random_raw``, bit for bit.
+
+    Per word: w = a + b + counter; counter += 1; a = b ⊕ (b ≫ 11); b = c + (c ≪ 3); c = (c ⋘ 24) + w.
+    Every constant is a uint64 so that numba keeps the arithmetic in 64-bit unsigned integers (mod 2⁶⁴)."""
+    a, b, c, count = state[0], state[1], state[2], state[3]
+    one, s3, s11, s24, s40 = np.uint64(1), np.uint64(3), np.uint64(11), np.uint64(24), np.uint64(40)
+    for i in range(out.shape[0]):
+        w = a + b + count
+        count += one
+        a = b ^ (b >> s11)
+        b = c + (c << s3)
+        c = ((c << s24) | (c >> s40)) + w
+        out[i] = w
+    state[0], state[1], state[2], state[3] = a, b, c, count
+
+
 _COMPILED: list[Any] = []
+_SFC64: list[Any] = []
+
+
+def _compiled_sfc64() -> Any:
+    """The compiled SFC64 loop, or None where numba does not run (:mod:`.jit`)."""
+    if not _SFC64:
+        _SFC64.append(jit.njit(_sfc64_loop))
+    return _SFC64[0]
 
 
 def _compiled() -> Any:
@@ -191,10 +217,23 @@ def quantile(p: ArrayLike) -> np.ndarray:
     return z
 
 
-def words(rng: np.random.Generator, n: int) -> np.ndarray:
-    """The next *n* 64-bit words of *rng*'s bit generator (``next_uint64``), as uint64."""
-    if type(rng.bit_generator) in _RAW64:
-        return rng.bit_generator.random_raw(n)  # the same words, without integers()' ~15 µs per call
+def words(rng: np.random.Generator, n: int, engine: Engine = "numpy") -> np.ndarray:
+    """The next *n* 64-bit words of *rng*'s bit generator (``next_uint64``), as uint64.
+
+    With *engine* "auto" or "numba", an SFC64 generator's words come from the compiled loop (about 1 ns per word
+    where ``random_raw`` takes 3-4 ns on the development machine): the same words, and *rng* is left in the same
+    state as ``random_raw`` leaves it (its buffered 32-bit half, if any, untouched as ``random_raw`` leaves it)."""
+    bits = rng.bit_generator
+    if type(bits) is np.random.SFC64 and engine != "numpy" and (loop := _compiled_sfc64()) is not None:
+        full = bits.state
+        state = np.array(full["state"]["state"], dtype=np.uint64)
+        out = np.empty(n, dtype=np.uint64)
+        loop(state, out)
+        full["state"]["state"] = state
+        bits.state = full
+        return out
+    if type(bits) in _RAW64:
+        return bits.random_raw(n)  # the same words, without integers()' ~15 µs per call
     return rng.integers(0, 2**64, size=n, dtype=np.uint64)
 
 
@@ -224,7 +263,7 @@ def standard_normal_f32(rng: np.random.Generator, shape: int | tuple[int, ...], 
     n = flat.shape[0]
     for start in range(0, n, CHUNK):
         m = min(CHUNK, n - start)
-        kernel(_halves(words(rng, (m + 1) // 2)), flat[start : start + m])
+        kernel(_halves(words(rng, (m + 1) // 2, engine)), flat[start : start + m])
     return out
 
 
@@ -234,4 +273,5 @@ def warm_up() -> bool:
     if kernel is None:
         return False
     kernel(np.array([0, TAIL_J], dtype=np.int32), np.empty(2, dtype=np.float32))
+    _compiled_sfc64()(np.zeros(4, dtype=np.uint64), np.empty(1, dtype=np.uint64))
     return True

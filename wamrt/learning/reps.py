@@ -106,8 +106,27 @@ def weights_batch(
     arrays (the reference), ``"numba"`` the same iteration compiled, one set after another (``"auto"``: numba
     where it imports).
     """
+    rewards = np.asarray(rewards, dtype=float)
+    batch, k = rewards.shape[:-1], rewards.shape[-1]
+    whole = _compiled() if engine != "numpy" else None
+    if engine == "numba" and whole is None:
+        raise RuntimeError("weights_batch(engine='numba'): numba does not run in this process")
+    if whole is not None:  # every step of the numpy path below, compiled, one set after another
+        n = int(np.prod(batch))
+        begin = np.full(n, np.nan) if start is None else np.broadcast_to(np.asarray(start, dtype=float), batch)
+        p, eta_out, kl = np.empty((n, k)), np.empty(n), np.empty(n)
+        whole(
+            np.ascontiguousarray(rewards.reshape(n, k)),
+            np.ascontiguousarray(begin).reshape(n),
+            float(epsilon),
+            float(tol),
+            int(max_iter),
+            p,
+            eta_out,
+            kl,
+        )
+        return RepsWeights(p.reshape(*batch, k), eta_out.reshape(batch), kl.reshape(batch))
     r, span = normalise(rewards)
-    batch, k = r.shape[:-1], r.shape[-1]
     r2 = r.reshape(-1, k)
     n = r2.shape[0]
     ties = (r2 == 0).sum(axis=-1)
@@ -122,12 +141,6 @@ def weights_batch(
         guess = np.where(usable, given, guess)
     u[live] = np.log(guess[live])
     idx = np.flatnonzero(live)
-    newton = _compiled() if engine != "numpy" else None
-    if engine == "numba" and newton is None:
-        raise RuntimeError("weights_batch(engine='numba'): numba is not installed")
-    if newton is not None:
-        newton(np.ascontiguousarray(r2), idx, u, lo, hi, float(epsilon), float(tol), int(max_iter))
-        idx = idx[:0]
     for _ in range(max_iter):
         if idx.size == 0:
             break
@@ -182,7 +195,9 @@ def _normalised(cov: np.ndarray, p: np.ndarray, unbiased: bool) -> np.ndarray:
     if unbiased:
         z = 1.0 - (p * p).sum(axis=-1)
         cov = cov / np.where(z > 1e-12, z, np.inf)[..., None, None]
-    return 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    sym = cov + np.swapaxes(cov, -1, -2)
+    sym *= 0.5
+    return sym
 
 
 def weighted_ml_columns(samples: np.ndarray, p: np.ndarray, unbiased: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -198,55 +213,108 @@ def weighted_ml_columns(samples: np.ndarray, p: np.ndarray, unbiased: bool = Tru
     return mean, _normalised(cov, p, unbiased)
 
 
-def regularise(cov: np.ndarray, floor: float = 0.0, jitter: float = 1e-10) -> np.ndarray:
-    """Σ + (floor² + jitter)·I: a floor on the exploration standard deviation (weight units) and PD jitter."""
-    d = cov.shape[-1]
-    return cov + (floor * floor + jitter) * np.eye(d)
+def regularise(cov: np.ndarray, floor: float = 0.0, jitter: float = 1e-10, out: np.ndarray | None = None) -> np.ndarray:
+    """Σ + (floor² + jitter)·I: a floor on the exploration standard deviation (weight units) and PD jitter.
+
+    With ``out`` (which may be ``cov`` itself) the sum is written there, the diagonal alone updated in place."""
+    if out is None:
+        return cov + (floor * floor + jitter) * np.eye(cov.shape[-1])
+    if out is not cov:
+        out[...] = cov
+    np.einsum("...ii->...i", out)[...] += floor * floor + jitter  # a writeable view of every diagonal
+    return out
 
 
-# --- weights_batch's iteration compiled (numba): the same steps for one set after another ----------------------
+# --- weights_batch compiled (numba): every step for one set after another ------------------------------------
 
 
-def _newton_loop(r2, idx, u, lo, hi, epsilon, tol, max_iter):
-    """weights_batch's safeguarded Newton on u = log η for the sets *idx* of r2 (n, K); u, lo, hi in place."""
-    k = r2.shape[1]
+def _weights_loop(rewards, start, epsilon, tol, max_iter, p, eta_out, kl_out):  # pragma: no cover - numba
+    """weights_batch for the sets (rows) of ``rewards`` (n, K): normalise, the first guess (or ``start``, η in
+    reward units, NaN for none), the safeguarded Newton on u = log η, the weights, η in reward units and the
+    sample KL, into p (n, K), eta_out (n,), kl_out (n,). The numpy path's steps in the same order per element;
+    its sums are pairwise where these are sequential, so the two agree to rounding (tests)."""
+    n, k = rewards.shape
+    r = np.empty(k)
     e = np.empty(k)
-    for c in range(idx.shape[0]):
-        i = idx[c]
-        for _ in range(max_iter):
-            eta = np.exp(u[i])
-            s = 0.0
-            for j in range(k):
-                e[j] = np.exp(r2[i, j] / eta)
-                s += e[j]
-            mean = 0.0
-            pz = 0.0
+    u_min, u_max = np.log(ETA_MIN), np.log(ETA_MAX)
+    for i in range(n):
+        top = rewards[i, 0]
+        bottom = top
+        finite = True
+        for j in range(k):
+            x = rewards[i, j]
+            finite = finite and not np.isnan(x)
+            top = max(top, x)
+            bottom = min(bottom, x)
+        span = top - bottom
+        if not (finite and span > 0):  # every reward ties (or one is NaN): uniform weights, η = ∞
+            p[i, :] = 1.0 / k
+            eta_out[i] = np.inf
+            kl_out[i] = 0.0
+            continue
+        ties = 0
+        total = 0.0
+        for j in range(k):
+            r[j] = (rewards[i, j] - top) / span
+            ties += r[j] == 0.0
+            total += r[j]
+        u = u_min
+        fresh = False  # e holds exp(r / exp(u)) already (Newton stopped at |f| < tol)
+        if np.log(k / max(ties, 1)) > epsilon:  # an interior optimum
+            mean = total / k
             sq = 0.0
             for j in range(k):
-                pj = e[j] / s
-                rj = r2[i, j]
-                mean += pj * rj
-                pz += pj * (rj / eta)
-                sq += pj * rj * rj
-            kl = pz - np.log(s / k)
-            var = sq - mean * mean
-            if var < 0.0:
-                var = 0.0
-            f = kl - epsilon
-            done = abs(f) < tol
-            if f > 0:  # KL too large: η must grow
-                lo[i] = u[i]
-            else:
-                hi[i] = u[i]
-            slope = var / (eta * eta)
-            step = u[i] + f / slope if slope > 0 else np.nan
-            if not (step > lo[i] and step < hi[i]):
-                step = 0.5 * (lo[i] + hi[i])
-            if done:
-                break
-            u[i] = step
-            if not hi[i] - lo[i] > 1e-15:
-                break
+                sq += (r[j] - mean) * (r[j] - mean)
+            guess = max(np.sqrt(sq / k) / np.sqrt(2.0 * epsilon), 1e-6)  # KL ≈ Var/(2η²)
+            given = start[i] / span
+            if np.isfinite(given) and given > ETA_MIN and given < ETA_MAX:
+                guess = given
+            u = np.log(guess)
+            lo, hi = u_min, u_max
+            for _ in range(max_iter):
+                eta = np.exp(u)
+                s = 0.0
+                for j in range(k):
+                    e[j] = np.exp(r[j] / eta)
+                    s += e[j]
+                mean = 0.0
+                pz = 0.0
+                sq = 0.0
+                for j in range(k):
+                    pj = e[j] / s
+                    mean += pj * r[j]
+                    pz += pj * (r[j] / eta)
+                    sq += pj * r[j] * r[j]
+                f = pz - np.log(s / k) - epsilon  # KL(η) − ε
+                var = max(sq - mean * mean, 0.0)
+                if f > 0:  # KL too large: η must grow
+                    lo = u
+                else:
+                    hi = u
+                slope = var / (eta * eta)
+                step = u + f / slope if slope > 0 else np.nan
+                if not (step > lo and step < hi):
+                    step = 0.5 * (lo + hi)
+                if abs(f) < tol:
+                    fresh = True
+                    break
+                u = step
+                if not hi - lo > 1e-15:
+                    break
+        eta = np.exp(u)
+        if not fresh:
+            s = 0.0
+            for j in range(k):  # eq. 3
+                e[j] = np.exp(r[j] / eta)
+                s += e[j]
+        kl = 0.0
+        for j in range(k):
+            pj = e[j] / s
+            p[i, j] = pj
+            if pj > 0:
+                kl += pj * np.log(pj * k)
+        eta_out[i] = eta * span
+        kl_out[i] = kl
 
 
 _NEWTON: list[Any] = []
@@ -256,5 +324,13 @@ def _compiled() -> Any:
     """The compiled iteration (numba, cached on disk beside this module), or None where numba
     does not run (:mod:`.jit`)."""
     if not _NEWTON:
-        _NEWTON.append(jit.njit(_newton_loop))
+        _NEWTON.append(jit.njit(_weights_loop))
     return _NEWTON[0]
+
+
+def warm_up() -> bool:
+    """Compile (or load from numba's cache) the loop now; True where numba runs."""
+    if _compiled() is None:
+        return False
+    weights_batch(np.array([[0.0, -1.0]]), 0.5)
+    return True

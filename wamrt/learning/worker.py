@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from wamrt.learning.al import ALConfig, al, hgal_init
+from wamrt.learning.al import ALConfig, al, generator, hgal_init
 from wamrt.learning.hgl import geometric_rewards, hgl
 from wamrt.learning.reward import evaluate
 from wamrt.messages import RewardSource
@@ -114,7 +114,7 @@ def learn(
     samples = samples_from(arms)
     if method in ("HGL", "HGAL") and not samples:
         raise ValueError(f"{method} needs at least one corrected sample of the {task.name} task")
-    rng = np.random.default_rng(int(request["seed"]))
+    rng = generator(int(request["seed"]))  # AL's stream (SFC64)
     config = ALConfig(rollouts=int(request["rollouts"]), updates=int(request["updates"]))
     epsilon = float(request["epsilon"])
     used = geometric = weights = np.zeros(0)

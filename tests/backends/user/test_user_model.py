@@ -255,3 +255,24 @@ def test_first_time_users_sometimes_make_long_detours():
     ]
     assert max(widest) > 0.8  # 0.3 m out from the line
     assert np.median(widest) < 0.7
+
+
+def test_shortcuts_give_the_same_floats_as_the_direct_formulas():
+    """The per-sample shortcuts of the user model (min-jerk evaluated only while moving, the tremor's x, y alone,
+    distances and lengths per coordinate) give bit for bit what the direct vector formulas give."""
+    rng = np.random.default_rng(3)
+    s = rng.uniform(-0.5, 1.5, (60, 10))
+    s[::7, 3], s[::5, 2] = 0.0, 1.0
+    assert um._min_jerk_active(s).tobytes() == um.min_jerk(s).tobytes()
+    intent = um.draw_path(um.PRESETS["first_time"], rng)
+    tau = um.follow_samples(9.0, 10.0)
+    full = um.tremor(intent.tremor_freq, intent.tremor_amp, intent.tremor_phase, tau)
+    planar = um._planar_tremor(intent.tremor_freq, intent.tremor_amp, intent.tremor_phase, tau)
+    assert planar.tobytes() == np.ascontiguousarray(full[:, :2]).tobytes()
+    points = np.cumsum(rng.normal(0.0, 0.05, (80, 2)), axis=0)
+    centres = rng.normal(0.0, 0.3, (3, 2))
+    a, ab = points[:-1], np.diff(points, axis=0)
+    t = np.clip(((centres[:, None, :] - a) * ab).sum(axis=-1) / np.maximum((ab * ab).sum(axis=1), 1e-18), 0.0, 1.0)
+    direct = np.linalg.norm(centres[:, None, :] - (a + t[..., None] * ab), axis=-1).min(axis=1)
+    assert um.segment_distances(points, centres).tobytes() == direct.tobytes()
+    assert um.path_length(points) == float(np.linalg.norm(ab, axis=1).sum())

@@ -16,6 +16,7 @@ the same steering functions, so the offline plan and the rendered user agree.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 
@@ -159,15 +160,24 @@ NOVICE_KNOCK_RATE = {"single": 0.44, "dual": 0.64}
 _LADDER = (0.0, 0.5, 1.0)  # familiarity of first_time, intermediate, practised
 
 
+_BLENDED_FIELDS = tuple(fl.name for fl in fields(Skill) if fl.name != "name")  # every field but the name
+
+
 def skill_at(familiarity: float) -> Skill:
     """A skill between the presets: 0 = first-time user, 0.5 = intermediate, 1 = practised (piecewise linear)."""
-    f = float(np.clip(familiarity, 0.0, 1.0))
+    return _skill_at(float(np.clip(familiarity, 0.0, 1.0)).hex())
+
+
+@functools.lru_cache(maxsize=1024)
+def _skill_at(familiarity_hex: str) -> Skill:
+    """:func:`skill_at` of a familiarity in [0, 1] given as :meth:`float.hex` (the exact bits: −0.0 keeps its own
+    name). A :class:`Skill` is immutable, so one is built per level and shared."""
+    f = float.fromhex(familiarity_hex)
     presets = list(PRESETS.values())
     k = 0 if f <= _LADDER[1] else 1
     w = (f - _LADDER[k]) / (_LADDER[k + 1] - _LADDER[k])
     lo, hi = presets[k], presets[k + 1]
-    names = [fl.name for fl in fields(Skill) if fl.name != "name"]
-    values = {k: (1.0 - w) * getattr(lo, k) + w * getattr(hi, k) for k in names}
+    values = {k: (1.0 - w) * getattr(lo, k) + w * getattr(hi, k) for k in _BLENDED_FIELDS}
     return Skill(name=f"familiarity={f:.2f}", **values)
 
 
@@ -264,27 +274,33 @@ class PathIntent:
 
 CROSS = 0.4  # an S stays out beside the first bottle for 40 % of the gap to the last, and crosses in the middle 20 %
 LEGS = 5  # at most five primary sub-movements: out, beside the first bottle, across, beside the last, back
+_TREMOR_WEIGHTS = np.array([1.0, 0.5, 0.25])  # relative amplitudes of the tremor's slow, middle and fast parts
 
 
 def _pos(rng: np.random.Generator, mean: float, sd: float, lo: float) -> float:
     return max(lo, float(rng.normal(mean, sd)))
 
 
+def _clip(value: float, lo: float, hi: float) -> float:
+    """*value* clipped to [lo, hi] (``np.clip`` of one float, without building arrays)."""
+    return min(max(value, lo), hi)
+
+
 def draw_timing(skill: Skill, rng: np.random.Generator, hold_s: float = HOLD_S) -> Timing:
     """One trial's timing; the posture always comes within the FSM's 2 s of the recognised gesture."""
-    j = np.exp(rng.normal(0.0, skill.timing_sd, 7) - 0.5 * skill.timing_sd**2)
-    raise_s = float(np.clip(skill.raise_s * j[1], 0.35, 1.5))
-    hold = float(max(hold_s + 0.25, skill.hold_s * j[2]))
+    jitter: list[float] = np.exp(rng.normal(0.0, skill.timing_sd, 7) - 0.5 * skill.timing_sd**2).tolist()
+    raise_s = _clip(skill.raise_s * jitter[1], 0.35, 1.5)
+    hold = max(hold_s + 0.25, skill.hold_s * jitter[2])
     slack = POSTURE_WINDOW_S - 0.25 - ((1.0 - RAISE_DETECT_FRACTION) * raise_s + hold - hold_s)
     return Timing(
         lead_m=_pos(rng, skill.lead_m, skill.lead_sd_m, 0.12),
-        reaction_s=float(np.clip(skill.reaction_s * j[0], 0.15, 1.5)),
+        reaction_s=_clip(skill.reaction_s * jitter[0], 0.15, 1.5),
         raise_s=raise_s,
         hold_s=hold,
-        posture_s=float(np.clip(skill.posture_s * j[3], 0.4, max(0.4, slack))),
-        settle_s=float(np.clip(skill.settle_s * j[4], 0.25, 1.5)),
-        end_dwell_s=float(np.clip(skill.end_dwell_s * j[5], 0.1, 1.5)),
-        lower_s=float(np.clip(skill.lower_s * j[6], 0.4, 1.5)),
+        posture_s=_clip(skill.posture_s * jitter[3], 0.4, max(0.4, slack)),
+        settle_s=_clip(skill.settle_s * jitter[4], 0.25, 1.5),
+        end_dwell_s=_clip(skill.end_dwell_s * jitter[5], 0.1, 1.5),
+        lower_s=_clip(skill.lower_s * jitter[6], 0.4, 1.5),
     )
 
 
@@ -308,7 +324,7 @@ def draw_path(skill: Skill, rng: np.random.Generator, orient: int = 1) -> PathIn
     overshoot = np.abs(rng.normal(skill.overshoot, 0.5 * skill.overshoot + 1e-9, LEGS))
     pace = np.exp(rng.normal(0.0, skill.timing_sd, LEGS))
     freq = np.array([rng.uniform(0.5, 1.2), rng.uniform(1.5, 3.0), rng.uniform(8.0, 11.0)])
-    amp = skill.tremor_m * np.array([1.0, 0.5, 0.25]) * rng.uniform(0.7, 1.3, 3)
+    amp = skill.tremor_m * _TREMOR_WEIGHTS * rng.uniform(0.7, 1.3, 3)
     phase = rng.uniform(0.0, 2.0 * math.pi, (3, 3))
     s_shape = bool(rng.random() < skill.s_shape_p)
     graze = int(rng.integers(0, 2)) if rng.random() < skill.graze_p else -1
@@ -342,6 +358,19 @@ def min_jerk(s: np.ndarray) -> np.ndarray:
     return s**3 * (10.0 + s * (-15.0 + 6.0 * s))
 
 
+def _min_jerk_active(s: np.ndarray) -> np.ndarray:
+    """:func:`min_jerk` of a float array, the same bits, evaluating the polynomial only where 0 < s < 1.
+
+    Clipped to 0 the profile is exactly 0.0, clipped to 1 exactly 1.0 (1 · (10 + (−15 + 6)) in floats), so only
+    the moving part needs the (costly) power; a sub-movement is moving for a small part of a trial. A NaN
+    counts as moving, so it stays NaN as in :func:`min_jerk`."""
+    profile = (s >= 1.0).astype(float)  # 1.0 after the sub-movement, 0.0 before it
+    moving = ~((s <= 0.0) | profile.astype(bool))
+    m = s[moving]
+    profile[moving] = m**3 * (10.0 + m * (-15.0 + 6.0 * m))
+    return profile
+
+
 @dataclass(frozen=True)
 class Steering:
     """The intended tool motion as a function of the time since the FSM took p_h0: superposed minimum-jerk
@@ -361,7 +390,7 @@ class Steering:
     @property
     def motion_s(self) -> float:
         """Duration of the motion itself (from the end of the settle)."""
-        return float(np.max(self.onsets + self.durations))
+        return float((self.onsets + self.durations).max())
 
     @property
     def end(self) -> np.ndarray:
@@ -371,7 +400,7 @@ class Steering:
         """(…, 2) displacement of the sub-movements alone at times *tau* since p_h0."""
         tau = np.asarray(tau, dtype=float)
         s = (tau[..., None] - self.settle_s - self.onsets) / self.durations
-        return min_jerk(s) @ self.deltas
+        return _min_jerk_active(s) @ self.deltas
 
     def tremor(self, tau: np.ndarray) -> np.ndarray:
         """(…, 3) tremor (robot x, y and the hand's height), zero at tau = 0."""
@@ -389,44 +418,155 @@ def tremor(freq: np.ndarray, amp: np.ndarray, phase: np.ndarray, tau: np.ndarray
     return (amp[:, None] * wave).sum(axis=-2)
 
 
+def _planar_tremor(freq: np.ndarray, amp: np.ndarray, phase: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """(M, 2) :func:`tremor`'s robot x, y alone at the (M,) times *tau*, the same floats: the height is not
+    computed, the times run along the arrays' last axis (long inner loops) and the sum over the sinusoids is
+    written out (first + second + third, in the order the sum over their axis adds them)."""
+    tau = np.asarray(tau, dtype=float).reshape(-1)
+    planar = phase[:, :2, None]  # (J, 2, 1)
+    wave = np.sin(2.0 * math.pi * freq[:, None, None] * tau + planar) - np.sin(phase)[:, :2, None]  # (J, 2, M)
+    weighted = amp[:, None, None] * wave
+    total = weighted[0]
+    for j in range(1, len(freq)):
+        total = total + weighted[j]
+    return np.ascontiguousarray(total.T)
+
+
+@dataclass(frozen=True)
+class _ArmFrame:
+    """An arm's fixed geometry, derived once from its :class:`ArmTask` (arrays read-only): the line's frame
+    (:func:`line_frame`), its length, and where along it the bottles are."""
+
+    origin: np.ndarray  # (2,) the line's start
+    along: np.ndarray  # (2,) unit vector from start to end
+    outward: dict[int, np.ndarray]  # side (±1) -> (2,) unit normal pointing to that side
+    default_side: int  # the side a hand moved towards the camera moves the tool to
+    origin_xy: tuple[float, float]  # the same vectors as Python floats
+    along_xy: tuple[float, float]
+    outward_xy: dict[int, tuple[float, float]]
+    span: float  # the line's length (m)
+    bottle_along: tuple[float, ...]  # each bottle's coordinate along the line (bottle_xy order)
+    bottle_names: tuple[str, ...]  # :func:`bottle_names`
+
+
+@dataclass(frozen=True)
+class _ArmLine:
+    """An arm's nominal line of *n* points (:meth:`ArmTask.line`, read-only) and each point's distance along it
+    to the first bottle (:func:`_decision_index`)."""
+
+    points: np.ndarray  # (n, 2)
+    gap_to_first: np.ndarray  # (n,)
+
+
+# Caches keyed by the ArmTask's id (an ArmTask holds a dict, so it is not hashable); each entry keeps its
+# ArmTask, so the id is not reused while the entry lives, and is only used for that very object. An ArmTask is
+# frozen; its bottles and camera rotation are taken as fixed, as ArmTask.bottle_xy already does.
+_FRAMES: dict[int, tuple[ArmTask, _ArmFrame]] = {}
+_LINES: dict[tuple[int, int], tuple[ArmTask, _ArmLine]] = {}
+_CACHE_SIZE = 256  # entries per cache before it is emptied (tasks are few; this only bounds odd callers)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+def _arm_frame(arm_task: ArmTask) -> _ArmFrame:
+    """The arm's :class:`_ArmFrame` (computed on first use, the same floats as computing it each time)."""
+    entry = _FRAMES.get(id(arm_task))
+    if entry is not None and entry[0] is arm_task:
+        return entry[1]
+    a0 = np.asarray(arm_task.start, dtype=float)
+    u = np.subtract(arm_task.end, arm_task.start).astype(float)
+    u /= np.linalg.norm(u)
+    n = np.array([-u[1], u[0]])
+    forward = (np.asarray(arm_task.camera_to_robot) @ np.array([0.0, 0.0, -1.0]))[:2]
+    outward = {1: _readonly(n * 1.0), -1: _readonly(n * -1.0)}
+    frame = _ArmFrame(
+        origin=_readonly(a0),
+        along=_readonly(u),
+        outward=outward,
+        default_side=1 if float(n @ forward) >= 0.0 else -1,
+        origin_xy=(float(a0[0]), float(a0[1])),
+        along_xy=(float(u[0]), float(u[1])),
+        outward_xy={k: (float(v[0]), float(v[1])) for k, v in outward.items()},
+        span=float(np.linalg.norm(np.subtract(arm_task.end, arm_task.start))),
+        bottle_along=tuple(((arm_task.bottle_xy - a0) @ u).tolist()),
+        bottle_names=tuple(_sorted_bottle_names(arm_task)),
+    )
+    if len(_FRAMES) >= _CACHE_SIZE:
+        _FRAMES.clear()
+    _FRAMES[id(arm_task)] = (arm_task, frame)
+    return frame
+
+
+def _arm_line(arm_task: ArmTask, n: int) -> _ArmLine:
+    """The arm's :class:`_ArmLine` of *n* points (computed on first use)."""
+    entry = _LINES.get((id(arm_task), n))
+    if entry is not None and entry[0] is arm_task:
+        return entry[1]
+    points = arm_task.line(n)
+    u = np.subtract(arm_task.end, arm_task.start)
+    u = u / np.linalg.norm(u)
+    line = _ArmLine(points=_readonly(points), gap_to_first=_readonly((arm_task.bottle_xy[0] - points) @ u))
+    if len(_LINES) >= _CACHE_SIZE:
+        _LINES.clear()
+    _LINES[(id(arm_task), n)] = (arm_task, line)
+    return line
+
+
 def line_frame(arm_task: ArmTask, side: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(origin, along unit, outward unit) of the arm's line; outward points to the detour side.
 
     By default the detour goes the way a hand moved towards the camera moves the tool (robot +x for arm 1,
     −x for arm 2: both hands push forward together in the dual task); *side* = ±1 picks the normal's sign.
     """
-    a0 = np.asarray(arm_task.start, dtype=float)
-    u = np.subtract(arm_task.end, arm_task.start).astype(float)
-    u /= np.linalg.norm(u)
-    n = np.array([-u[1], u[0]])
-    forward = (np.asarray(arm_task.camera_to_robot) @ np.array([0.0, 0.0, -1.0]))[:2]
-    pick = side if side is not None else (1 if float(n @ forward) >= 0.0 else -1)
-    return a0, u, n * (1.0 if pick >= 0 else -1.0)
+    frame = _arm_frame(arm_task)
+    return frame.origin.copy(), frame.along.copy(), frame.outward[_side_sign(frame, side)].copy()
 
 
-def build_steering(
-    arm_task: ArmTask,
-    start: np.ndarray,
-    intent: PathIntent,
-    skill: Skill,
-    settle_s: float,
-    side: int | None = None,
-    legs_s: np.ndarray | None = None,
-) -> Steering:
-    """The detour from *start* (the tool at the cut) around the bottles still ahead, back to the line.
+def _side_sign(frame: _ArmFrame, side: int | None) -> int:
+    """±1: the sign of *side*, or the frame's default side for None."""
+    pick = side if side is not None else frame.default_side
+    return 1 if pick >= 0 else -1
 
-    *legs_s*: the primary sub-movements' durations, when both hands move together (:func:`together`)."""
-    origin, u, n = line_frame(arm_task, side)
+
+def _maximum(a: float, b: float) -> float:
+    """``np.maximum(a, b)`` of two floats: *a* unless *b* is larger (a NaN *a* wins, a NaN *b* too)."""
+    return a if a >= b or a != a else b
+
+
+def _minimum(a: float, b: float) -> float:
+    """``np.minimum(a, b)`` of two floats: *a* unless *b* is smaller (a NaN *a* wins, a NaN *b* too)."""
+    return a if a <= b or a != a else b
+
+
+@dataclass(frozen=True)
+class _Detour:
+    """One arm's intended detour: the via points from the cut, the legs between them and the legs' own
+    durations (before both hands are put in step by :func:`together`).
+
+    A detour has at most five legs, so their numbers are Python floats: the same IEEE operations as numpy's
+    elementwise ones on the arrays, without building an array for every step."""
+
+    start: np.ndarray  # (2,) the tool at the cut
+    vias: list[float]  # V via points, flat: x0, y0, x1, y1, …
+    legs: list[tuple[float, float]]  # V legs: start -> first via, then via to via
+    own_s: list[float]  # V: each leg's duration at this user's speed and pace
+
+
+def _plan_detour(arm_task: ArmTask, start: np.ndarray, intent: PathIntent, skill: Skill, side: int | None) -> _Detour:
+    """The via points of :func:`build_steering`'s detour and the legs' own durations."""
+    frame = _arm_frame(arm_task)
     start = np.asarray(start, dtype=float)
-    a_c = float((start - origin) @ u)
-    along = (arm_task.bottle_xy - origin) @ u
-    span = float(np.linalg.norm(np.subtract(arm_task.end, arm_task.start)))
-    ahead = along[along > a_c - 0.02]
+    a_c = float((start - frame.origin) @ frame.along)
+    span = frame.span
+    ahead = [a for a in frame.bottle_along if a > a_c - 0.02]
     sign = float(intent.orient)
-    if ahead.size:
-        first, last = float(ahead.min()), float(ahead.max())
+    if ahead:
+        first, last = min(ahead), max(ahead)
         a_in = max(first - intent.approach, a_c + 0.02)
-        if intent.s_shape and ahead.size > 1:  # beside the first bottle, across between them, beside the last
+        if intent.s_shape and len(ahead) > 1:  # beside the first bottle, across between them, beside the last
             gap = last - first  # out beside the first bottle until CROSS of the gap, across, beside the last
             a_past = max(first + CROSS * gap, a_in + 0.02)
             a_before = max(last - CROSS * gap, a_past + 0.02)
@@ -446,30 +586,68 @@ def build_steering(
     else:
         a_end = min(a_c + intent.rejoin, max(span - 0.03, a_c + 0.03))
         coords = [(0.5 * (a_c + a_end), 0.5 * sign * intent.margin_in), (a_end, intent.offset)]
-    vias = np.array([origin + a * u + b * n for a, b in coords])
-    legs = np.diff(np.vstack([start, vias]), axis=0)
-    k = len(legs)
-    dist = np.linalg.norm(legs, axis=1)
-    dur = np.maximum(0.35, (0.25 + dist / skill.speed_mps) * intent.pace[:k])
-    if legs_s is not None and len(legs_s) == k:
-        dur = np.asarray(legs_s, dtype=float)
-    onsets = np.concatenate([[0.0], np.cumsum(dur[:-1] - np.minimum(skill.blend_s, 0.5 * dur[:-1]))])
+    (ox, oy), (ux, uy), (nx, ny) = frame.origin_xy, frame.along_xy, frame.outward_xy[_side_sign(frame, side)]
+    pace: list[float] = intent.pace.tolist()
+    vias: list[float] = []
+    legs: list[tuple[float, float]] = []
+    own_s: list[float] = []
+    px, py = start.tolist()
+    for k, (a, b) in enumerate(coords):
+        vx, vy = ox + a * ux + b * nx, oy + a * uy + b * ny  # origin + a u + b n
+        lx, ly = vx - px, vy - py
+        dist = math.sqrt(lx * lx + ly * ly)  # np.linalg.norm of the leg: sqrt of the sum of squares
+        vias += (vx, vy)
+        legs.append((lx, ly))
+        own_s.append(_maximum(0.35, (0.25 + dist / skill.speed_mps) * pace[k]))
+        px, py = vx, vy
+    return _Detour(start, vias, legs, own_s)
+
+
+def _steer(detour: _Detour, intent: PathIntent, skill: Skill, settle_s: float, legs_s: list[float]) -> Steering:
+    """The sub-movements along *detour*'s legs taking *legs_s* each: overshoot, its correction after the
+    latency, the blend between legs and a hesitation."""
+    k = len(legs_s)
+    onsets = [0.0]  # each leg starts when the previous one is within its blend of its end
+    for d in legs_s[:-1]:
+        onsets.append(onsets[-1] + (d - _minimum(skill.blend_s, 0.5 * d)))
     if intent.hesitate_s > 0.0 and k > 1:  # a pause before crossing (S) or before the last leg
-        onsets[min(2, k - 1) :] += intent.hesitate_s
-    o = intent.overshoot[:k, None]
-    corr_dur = np.maximum(0.3, 0.5 * dur)
-    deltas = np.vstack([legs * (1.0 + o), -legs * o])
+        onsets[min(2, k - 1) :] = [t + intent.hesitate_s for t in onsets[min(2, k - 1) :]]
+    overshoot: list[float] = intent.overshoot[:k].tolist()
+    primary: list[float] = []  # each leg overshot by its fraction …
+    correction: list[float] = []  # … and the overshoot taken back (flat x, y pairs)
+    for (lx, ly), o in zip(detour.legs, overshoot, strict=True):
+        grow = 1.0 + o
+        primary += (lx * grow, ly * grow)
+        correction += (-lx * o, -ly * o)
     return Steering(
-        start=start,
-        deltas=deltas,
-        onsets=np.concatenate([onsets, onsets + dur + skill.latency_s]),
-        durations=np.concatenate([dur, corr_dur]),
+        start=detour.start,
+        deltas=np.array(primary + correction).reshape(-1, 2),
+        onsets=np.array(onsets + [t + d + skill.latency_s for t, d in zip(onsets, legs_s, strict=True)]),
+        durations=np.array(legs_s + [_maximum(0.3, 0.5 * d) for d in legs_s]),
         settle_s=settle_s,
         tremor_freq=intent.tremor_freq,
         tremor_amp=intent.tremor_amp,
         tremor_phase=intent.tremor_phase,
-        vias=vias,
+        vias=np.array(detour.vias).reshape(-1, 2),
     )
+
+
+def build_steering(
+    arm_task: ArmTask,
+    start: np.ndarray,
+    intent: PathIntent,
+    skill: Skill,
+    settle_s: float,
+    side: int | None = None,
+    legs_s: np.ndarray | None = None,
+) -> Steering:
+    """The detour from *start* (the tool at the cut) around the bottles still ahead, back to the line.
+
+    *legs_s*: the primary sub-movements' durations, when both hands move together (:func:`together`)."""
+    detour = _plan_detour(arm_task, start, intent, skill, side)
+    if legs_s is not None and len(legs_s) == len(detour.legs):
+        return _steer(detour, intent, skill, settle_s, np.asarray(legs_s, dtype=float).tolist())
+    return _steer(detour, intent, skill, settle_s, detour.own_s)
 
 
 def together(
@@ -478,15 +656,12 @@ def together(
     """Every arm's steering, both hands moving together: each sub-movement takes, for every arm, the longest
     of the arms' own durations for it (one person steers both tools in step, so their S's stay mirror images
     in time as well; the dual task). A single arm keeps its own timing."""
-    own = [build_steering(a, p, i, skill, settle_s) for a, p, i in zip(arms, starts, intents, strict=True)]
-    legs = [len(st.vias) for st in own]
-    if len(own) < 2 or len(set(legs)) != 1:
-        return own
-    k = legs[0]
-    longest = np.max([st.durations[:k] for st in own], axis=0)
-    return [
-        build_steering(a, p, i, skill, settle_s, legs_s=longest) for a, p, i in zip(arms, starts, intents, strict=True)
-    ]
+    detours = [_plan_detour(a, p, i, skill, None) for a, p, i in zip(arms, starts, intents, strict=True)]
+    legs = [len(d.legs) for d in detours]
+    if len(detours) < 2 or len(set(legs)) != 1:
+        return [_steer(d, i, skill, settle_s, d.own_s) for d, i in zip(detours, intents, strict=True)]
+    longest = [functools.reduce(_maximum, per_arm) for per_arm in zip(*(d.own_s for d in detours), strict=True)]
+    return [_steer(d, i, skill, settle_s, longest) for d, i in zip(detours, intents, strict=True)]
 
 
 # -- the intervention ------------------------------------------------------------------------------
@@ -516,13 +691,11 @@ class Intervention:
         return self.steering.end
 
 
-def _decision_index(line: np.ndarray, arm_task: ArmTask, lead_m: float) -> int:
-    first = arm_task.bottle_xy[0]
-    u = np.subtract(arm_task.end, arm_task.start)
-    u = u / np.linalg.norm(u)
-    gap = (first - line) @ u
-    hits = np.flatnonzero(gap <= lead_m)
-    return int(hits[0]) if hits.size else len(line) - 1
+def _decision_index(line: _ArmLine, lead_m: float) -> int:
+    """Index of the first point of the arm's *line* within *lead_m* (along the line) of the first bottle."""
+    within = line.gap_to_first <= lead_m
+    k = int(np.argmax(within))  # the first True (0 when there is none: checked below)
+    return k if within[k] else len(within) - 1
 
 
 def follow_samples(duration_s: float, rate_hz: float) -> np.ndarray:
@@ -551,28 +724,31 @@ def plan_task(
     timing = draw_timing(skill, rng, hold_s)
     orient = draw_orientation(skill, rng, habit)
     intents = [draw_path(skill, rng, orient) for _ in task.arms]
-    lines = [a.line(n) for a in task.arms]
-    decide = min(_decision_index(line, a, timing.lead_m) for line, a in zip(lines, task.arms, strict=True))
+    arm_lines = [_arm_line(a, n) for a in task.arms]
+    decide = min(_decision_index(line, timing.lead_m) for line in arm_lines)
     t_trigger = decide / rate + timing.reaction_s
     trigger = min(math.floor(t_trigger * rate + 1e-9), n - 1)
     cut = min(math.floor((t_trigger + timing.detect_delay_s(hold_s)) * rate + 1e-9), n - 1)
+    starts = [line.points[cut].copy() for line in arm_lines]  # the tool at the cut (a copy: lines are shared)
     sides = sides or {}
     if sides:
         steerings = [
-            build_steering(a, line[cut], intent, skill, timing.settle_s, sides.get(a.arm))
-            for a, line, intent in zip(task.arms, lines, intents, strict=True)
+            build_steering(a, p, intent, skill, timing.settle_s, sides.get(a.arm))
+            for a, p, intent in zip(task.arms, starts, intents, strict=True)
         ]
     else:
-        steerings = together(list(task.arms), [line[cut] for line in lines], intents, skill, timing.settle_s)
+        steerings = together(list(task.arms), starts, intents, skill, timing.settle_s)
     motion = max(s.motion_s for s in steerings)
     tl = timeline(timing, decide / rate, motion, hold_s)
     t = follow_samples(tl.release_start + timing.detect_delay_s(hold_s) - tl.follow, rate)
     out: dict[str, Intervention] = {}
     for a, steering in zip(task.arms, steerings, strict=True):
-        clean = steering.start + steering.clean(t)
+        moved = steering.clean(t)  # the sub-movements, shared by the clean and the recorded path
+        clean = steering.start + moved
         noise = rng.normal(0.0, skill.noise_m, (len(t), 2))
         noise[0] = 0.0
-        path = steering.start + steering.displacement(t) + noise
+        shake = _planar_tremor(steering.tremor_freq, steering.tremor_amp, steering.tremor_phase, t)
+        path = steering.start + (moved + shake) + noise  # start + displacement(t) + noise, the same floats
         out[a.arm] = Intervention(a.arm, decide, trigger, cut, timing, tl, steering, t, path, clean, rate)
     return out
 
@@ -596,23 +772,43 @@ def plan_intervention(
 # -- the corrected sample --------------------------------------------------------------------------
 
 
+def _norm_rows(v: np.ndarray, axis: int = -1) -> np.ndarray:
+    """``np.linalg.norm(v, axis=axis)`` of a float array, the same floats (its own formula, without its checks)."""
+    return np.sqrt(np.add.reduce(v * v, axis=axis))
+
+
 def segment_distances(points: np.ndarray, centres: np.ndarray) -> np.ndarray:
     """(B,) smallest distance from each centre to the polyline through *points* (segments included)."""
     p = np.asarray(points, dtype=float)
     c = np.asarray(centres, dtype=float).reshape(-1, 2)
     if len(p) == 1:
-        return np.linalg.norm(c - p[0], axis=1)
-    a, b = p[:-1], p[1:]
-    ab = b - a
-    ll = np.maximum((ab * ab).sum(axis=1), 1e-18)
-    rel = c[:, None, :] - a[None]
-    s = np.clip((rel * ab).sum(axis=-1) / ll, 0.0, 1.0)
-    closest = a[None] + s[..., None] * ab[None]
-    return np.linalg.norm(c[:, None, :] - closest, axis=-1).min(axis=1)
+        return _norm_rows(c - p[0], axis=1)
+    return _segment_distances_xy(np.ascontiguousarray(p.T), c)
+
+
+def _segment_distances_xy(xy: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """:func:`segment_distances` of a polyline of two or more points given as (2, N) coordinate rows, for (B, 2)
+    centres. The same floats as summing products over a last axis of (x, y): each sum is x + y."""
+    c = centres.T[:, :, None]  # (2, B, 1)
+    a = xy[:, :-1]  # (2, S) segment starts
+    ab = xy[:, 1:] - a  # (2, S) segment vectors
+    sq = ab * ab
+    ll = np.maximum(sq[0] + sq[1], 1e-18)
+    rel = c - a[:, None, :]  # (2, B, S) each centre relative to each segment's start
+    proj = rel * ab[:, None, :]
+    s = np.minimum(np.maximum((proj[0] + proj[1]) / ll, 0.0), 1.0)  # np.clip(…, 0, 1), (B, S)
+    d = c - (a[:, None, :] + s * ab[:, None, :])  # centre minus the segment's closest point
+    dd = d * d
+    return np.sqrt(dd[0] + dd[1]).min(axis=1)
 
 
 def bottle_names(arm_task: ArmTask) -> list[str]:
     """The bottles' names in the order of :attr:`ArmTask.bottle_xy` (the order the line meets them)."""
+    return list(_arm_frame(arm_task).bottle_names)
+
+
+def _sorted_bottle_names(arm_task: ArmTask) -> list[str]:
+    """:func:`bottle_names` computed from the task (cached per arm in its :class:`_ArmFrame`)."""
     names = list(arm_task.bottles)
     along = (np.array([arm_task.bottles[k] for k in names]) - np.asarray(arm_task.start)) @ np.subtract(
         arm_task.end, arm_task.start
@@ -622,7 +818,14 @@ def bottle_names(arm_task: ArmTask) -> list[str]:
 
 def path_length(points: np.ndarray) -> float:
     """Length of the polyline through *points* (m)."""
-    return float(np.linalg.norm(np.diff(np.asarray(points, dtype=float), axis=0), axis=1).sum())
+    return _path_length_xy(np.ascontiguousarray(np.asarray(points, dtype=float).T))
+
+
+def _path_length_xy(xy: np.ndarray) -> float:
+    """:func:`path_length` of a polyline given as (2, N) coordinate rows (the same floats)."""
+    d = xy[:, 1:] - xy[:, :-1]
+    dd = d * d
+    return float(np.sqrt(dd[0] + dd[1]).sum())  # the segments' np.linalg.norm, then their (pairwise) sum
 
 
 def connect_index(original: np.ndarray, point: np.ndarray, cut: int) -> int:
@@ -660,11 +863,16 @@ def assemble(
     modified = np.asarray(recorded, dtype=float)[1:]
     last = modified[-1] if len(modified) else original[cut]
     con = connect_index(original, last, cut) if connect is None else connect
-    points = np.vstack([original[: cut + 1], modified, original[con:]])
-    names = bottle_names(arm_task)
-    dist = segment_distances(points, arm_task.bottle_xy)
+    points = np.concatenate([original[: cut + 1], modified, original[con:]])
+    names = _arm_frame(arm_task).bottle_names
+    xy = np.ascontiguousarray(points.T)  # (2, N), shared by the distances and the length
+    dist = (
+        _segment_distances_xy(xy, arm_task.bottle_xy)
+        if len(points) > 1
+        else segment_distances(points, arm_task.bottle_xy)
+    )
     knocked = tuple(k for k, d in zip(names, dist, strict=True) if d < clearance)
-    return CorrectedSample(arm_task.arm, points, original, cut, con, modified, dist, knocked, path_length(points), plan)
+    return CorrectedSample(arm_task.arm, points, original, cut, con, modified, dist, knocked, _path_length_xy(xy), plan)
 
 
 def corrected_sample(
@@ -676,7 +884,7 @@ def corrected_sample(
     :class:`~wamrt.intervention.fsm.InterventionFSM` applies): the index of the arm whose last guided point is
     closest to its own original trajectory."""
     plans = plan_task(task, skill, rng, hold_s=hold_s, habit=habit)
-    lines = {a.arm: a.line(task.n_points) for a in task.arms}
+    lines = {a.arm: _arm_line(a, task.n_points).points.copy() for a in task.arms}  # each sample owns its copy
     nearest = {a.arm: nearest_after(lines[a.arm], plans[a.arm].path[-1], plans[a.arm].cut) for a in task.arms}
     con = shared_connect(nearest)
     out: dict[str, CorrectedSample] = {}
