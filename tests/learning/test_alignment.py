@@ -204,3 +204,34 @@ def test_cached_constants_are_not_shared_out():
     res = align([c, c[::-1].copy()], 0, 17, max_iter=3)
     res.times[:] = -1.0
     assert np.array_equal(align([c, c[::-1].copy()], 0, 17, max_iter=3).times, np.linspace(0.0, 1.0, 17))
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_a_curves_descent_does_not_depend_on_the_others_and_known_warps_are_kept(engine):
+    """Each curve's warp is the same whatever else is aligned with it (so a warp found before can be given as
+    ``known``): bit for bit in the compiled descent, to rounding in the numpy one (its matrix products over all
+    curves round by their shape). A known warp is used as given: no descent for that curve."""
+    rng = np.random.default_rng(8)
+    ref = curve(np.linspace(0, 1, 90))
+    others = [
+        curve(known_warp(np.linspace(0, 1, n)) ** p) + rng.normal(0, 0.002, (n, 2))
+        for n, p in ((70, 1.0), (120, 1.2), (95, 0.9))
+    ]
+    for normalisation in ("isotropic", "paper"):
+        whole = align([ref, *others], 0, 60, normalisation=normalisation, engine=engine)
+        part = align([ref, others[0], others[2]], 0, 60, normalisation=normalisation, engine=engine)
+        same = np.testing.assert_array_equal if engine == "numba" else np.testing.assert_allclose
+        same(part.params[1], whole.params[1])
+        same(part.params[2], whole.params[3])
+        known = np.full_like(whole.params, np.nan)
+        known[[1, 3]] = whole.params[[1, 3]]
+        again = align([ref, *others], 0, 60, normalisation=normalisation, engine=engine, known=known)
+        same(again.params, whole.params)
+        same(again.aligned, whole.aligned)
+        odd = known.copy()
+        odd[1] = identity_params()  # given: taken as it is, not descended from
+        kept = align([ref, *others], 0, 60, normalisation=normalisation, engine=engine, known=odd)
+        np.testing.assert_array_equal(kept.params[1], identity_params())
+        same(kept.params[2], whole.params[2])
+    with pytest.raises(ValueError, match="known weights of shape"):
+        align([ref, *others], 0, 60, engine=engine, known=np.zeros((2, 3)))

@@ -135,3 +135,23 @@ def test_hgal_init_is_the_per_sample_fit_bit_for_bit(task):
     mean, got = hgal_init(task, samples, res, config)
     assert mean.tobytes() == params_of(model, res.trajectories).tobytes()
     assert got.tobytes() == cov.tobytes()
+
+
+@pytest.mark.parametrize("task", [SINGLE, DUAL], ids=["single", "dual"])
+def test_hgl_on_growing_prefixes_with_a_memo_gives_the_same_results(task):
+    """Table 3's use: HGL on the first n of the same samples for growing n, with one memo of the warps, gives
+    exactly what HGL without it gives; the memo holds a warp per segment aligned."""
+    from wamrt.learning.experiments import familiarity_curve, user_samples
+
+    samples = user_samples(task, 12, np.random.default_rng(5), familiarity_curve(12))
+    memo: dict = {}
+    for n in (1, 4, 8, 12):
+        for reference in (0, None):
+            plain = hgl(samples[:n], task, reference=reference, normalisation="paper")
+            fast = hgl(samples[:n], task, reference=reference, normalisation="paper", memo=memo)
+            assert fast.reference == plain.reference and fast.success == plain.success
+            np.testing.assert_array_equal(fast.weights, plain.weights)
+            for arm in plain.trajectories:
+                np.testing.assert_array_equal(fast.trajectories[arm], plain.trajectories[arm])
+                np.testing.assert_array_equal(fast.aligned[arm], plain.aligned[arm])
+    assert len(memo) >= 12 * len(task.arms)

@@ -333,6 +333,7 @@ def align(
     precondition: bool = True,
     normalisation: Normalisation = "isotropic",
     engine: Engine = "auto",
+    known: np.ndarray | None = None,
 ) -> Alignment:
     """Align every curve (N_k, d) in time to the reference (an index into *curves*, or its own (N, d) curve).
 
@@ -343,6 +344,13 @@ def align(
     ``engine``: the descent as compiled loops (``"numba"``, one curve after another, each to its own stop) or as
     numpy arrays over all curves at once (``"numpy"``, the reference the compiled one is checked against); the
     same rule, the same stops, costs and gradients to rounding. ``"auto"``: numba where it imports.
+
+    ``known`` (K, J): Gaussian weights an earlier call found for some of the curves (the rest NaN rows). A
+    curve's descent depends only on that curve, the reference and the options, not on the other curves (bit for
+    bit in the compiled descent; to rounding in the numpy one, whose products over all curves round by their
+    shape: tested), so a row given for the same curve, reference and options is what the descent would find
+    again; those curves are not descended (their ``cost_before`` is then the cost at the given weights, and
+    ``iterations`` counts the others only).
     """
     if normalisation not in NORMALISATIONS:
         raise ValueError(f"unknown normalisation {normalisation!r} (known: {', '.join(NORMALISATIONS)})")
@@ -404,6 +412,13 @@ def align(
     a = np.tile(const.start, (k, 1))
     pre = const.pre if precondition else np.eye(n_gaussians)  # pinv of the Gram matrix of ∂τ/∂a at the identity
     frozen = np.zeros(k, dtype=bool)
+    if known is not None:
+        known = np.asarray(known, dtype=float)
+        if known.shape != a.shape:
+            raise ValueError(f"align: known weights of shape {known.shape}, expected {a.shape}")
+        given = np.isfinite(known).all(axis=1)
+        a[given] = known[given]
+        frozen |= given
     if ref_idx is not None:
         frozen[ref_idx] = True
     everyone = np.arange(k)

@@ -32,7 +32,7 @@ from wamrt.task import task as task_by_name
 
 from . import heap
 from .al import ALConfig, al, hgal_init
-from .hgl import HGLOptions, geometric_rewards, hgl
+from .hgl import AlignMemo, HGLOptions, geometric_rewards, hgl
 from .variants import WAMRT, Variant
 
 # Rollouts per update of the paper's Table 2, and its success percentages (docs/learning.md §7).
@@ -319,8 +319,9 @@ def _run_hgal_share(job: dict[str, Any]) -> dict[str, Any]:
     for seed in job["seeds"]:
         samples = user_samples(task, most, np.random.default_rng(seed), familiarity_curve(most, job["rate"]))
         rewards = geometric_rewards(samples, task)  # each sample's eq. 5, the same for every prefix
+        memo: AlignMemo = {}  # the warps of segments that a longer prefix leaves as they were
         for n in trials:
-            first = hgl(samples[:n], task, job["hgl_epsilon"], rewards=rewards[:n], **options)  # first n trials
+            first = hgl(samples[:n], task, job["hgl_epsilon"], rewards=rewards[:n], memo=memo, **options)
             mean, cov = hgal_init(task, samples[:n], first, config)
             got = per_n[n]
             got["mean"].append(mean)

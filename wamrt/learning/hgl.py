@@ -16,7 +16,7 @@ For the dual-arm task every step runs per arm (in each arm's frame) with the wei
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 from typing import Unpack
 
@@ -87,6 +87,27 @@ def merged_samples(samples: Sequence[Sample], result: HGLResult, arm: str) -> np
     return out
 
 
+AlignMemo = dict[Hashable, np.ndarray]  # a curve's time warp (Gaussian weights) by curve, reference and options
+
+
+def _memo_keys(arm: str, segments: Sequence[np.ndarray], ref: int, options: AlignOptions) -> list[Hashable]:
+    """One key per segment: its arm, its points, the reference segment's points and the align options (a
+    segment that is the reference gets its own key: it keeps the identity warp)."""
+    reference = segments[ref]
+    fixed = (arm, reference.shape, reference.tobytes(), tuple(sorted(options.items())))
+    return [(fixed, i == ref, s.shape, s.tobytes()) for i, s in enumerate(segments)]
+
+
+def _known(memo: AlignMemo | None, keys: list[Hashable]) -> np.ndarray | None:
+    """align's ``known``: the memo's warp of each key, NaN rows for the others (None: none known)."""
+    hits = [memo.get(key) for key in keys] if memo else []
+    found = [h for h in hits if h is not None]
+    if not found:
+        return None
+    blank = np.full(found[0].shape, np.nan)
+    return np.array([blank if h is None else h for h in hits])
+
+
 def geometric_rewards(samples: Sequence[Sample], task: Task) -> np.ndarray:
     """Eq. 5 of each sample's points (K,): the reward HGL weights by when it is given none."""
     arms = [a.arm for a in task.arms]
@@ -115,6 +136,7 @@ def hgl(
     reference: int | None = None,
     n_segment: int | None = None,
     rewards: ArrayLike | None = None,
+    memo: AlignMemo | None = None,
     **align_options: Unpack[AlignOptions],
 ) -> HGLResult:
     """Algorithm 2 on ``samples`` (all corrections of the same original trajectory).
@@ -123,7 +145,10 @@ def hgl(
     points of the merged segment (default: the REPS-weighted mean of the segments' lengths). ``rewards``: the
     samples' rewards (K,) for the REPS weights and the default reference, reported as ``sample_rewards``
     (default: :func:`geometric_rewards`, eq. 5 of their points); a wrong length or a non-finite value is a
-    ValueError.
+    ValueError. ``memo``: the time warps found so far, per curve, reference and options (an :data:`AlignMemo`,
+    filled here): a caller running HGL on growing prefixes of the same samples (Table 3) passes one, and each
+    segment that is unchanged is not aligned again (:func:`~.alignment.align`'s ``known``: the same numbers with
+    the compiled descent, the same to rounding with the numpy one).
     """
     if not samples:
         raise ValueError("HGL needs at least one sample")
@@ -138,7 +163,10 @@ def hgl(
         cut_min, con_max = common_indices(arm_samples)
         segments = [s.segment(cut_min, con_max) for s in arm_samples]
         n = n_segment or max(2, round(float(np.dot(w.p, [len(seg) for seg in segments]))))
-        al = align(segments, ref, n, **align_options)  # Appendix A
+        keys = _memo_keys(arm, segments, ref, align_options) if memo is not None else []
+        al = align(segments, ref, n, known=_known(memo, keys), **align_options)  # Appendix A
+        if memo is not None:  # each segment's warp, for the next prefix
+            memo.update(zip(keys, al.params, strict=True))
         mean_segment = np.einsum("k,knd->nd", w.p, al.aligned)  # eq. 3: weighted sum
         original = arm_samples[ref].original
         learned[arm] = merge(original, mean_segment, cut_min, con_max)  # eq. 4
