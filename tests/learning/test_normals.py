@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import decimal
+import math
 import subprocess
 import sys
 
@@ -66,6 +68,90 @@ def test_kernel_paths_agree_on_every_kind_of_word(compiled):
     assert np.array_equal(short, a[:5])
 
 
+def tail_s(j: np.ndarray) -> np.ndarray:
+    """s = ½ − |q| = min(p, 1 − p) of int32 tail half-words j, exactly as the samplers compute it."""
+    return 0.5 - np.abs((j.astype(np.float64) + 0.5) * normals.SCALE)
+
+
+def log_domain_values() -> np.ndarray:
+    """Values of s over the log's domain [2⁻³³, P_LOW): its ends, the powers of two in it and their neighbours,
+    both sides of the reduction's threshold (1.f = 1.4142132), log-uniform and uniform values, and the s of
+    random tail words."""
+    rng = np.random.default_rng(12)
+    lo, hi = 2.0**-33, normals.P_LOW
+    p2 = 2.0 ** np.arange(-33, -5)
+    root2 = p2 * (1.0 + 0x6A09E * 2.0**-20)
+    ends = tail_s(np.array([2**31 - 1, 2**31 - 2, TAIL_J, TAIL_J + 1]))
+    parts = [[lo, np.nextafter(lo, 1), np.nextafter(hi, 0)], ends, p2, np.nextafter(p2, 0), np.nextafter(p2, 1)]
+    parts += [root2, np.nextafter(root2, 0), root2 * (1 + 1e-7), root2 * (1 - 1e-7), np.sqrt(0.5) * p2]
+    parts += [np.exp(rng.uniform(np.log(lo), np.log(hi), 400_000)), rng.uniform(lo, hi, 100_000)]
+    parts += [tail_s(rng.integers(TAIL_J, 2**31, 200_000))]
+    s = np.concatenate(parts)
+    return s[(s >= lo) & (s < hi)]
+
+
+def test_log_domain():
+    """The samplers' log only ever sees positive normal floats in [2⁻³³, P_LOW): _log has no special cases."""
+    s = tail_s(np.array([2**31 - 1, TAIL_J, -TAIL_J - 1, -(2**31)]))
+    assert s[0] == s[3] == 2.0**-33 and s[1] == s[2] < normals.P_LOW and s[1] == np.max(s)
+    assert tail_s(np.array([TAIL_J - 1]))[0] >= normals.P_LOW  # TAIL_J - 1 is central
+    assert np.all(s >= np.finfo(np.float64).tiny)
+
+
+def test_log_within_one_ulp_of_math_log():
+    s = log_domain_values()
+    assert len(s) > 700_000
+    mine, ref = normals._log(s), np.array([math.log(x) for x in s.tolist()])
+    d = np.abs(mine.view(np.int64) - ref.view(np.int64))  # same sign (all negative): ulps apart
+    assert d.max() <= 1
+    assert np.mean(d == 0) > 0.95  # both are nearly always the correctly rounded value
+
+
+def test_log_error_below_one_ulp():
+    """Against 40-digit logs (decimal), on a sample: below 1 ulp, so within 1 ulp of the correctly rounded log."""
+    s = log_domain_values()
+    s = np.concatenate([s[:200], np.random.default_rng(13).choice(s, 3000)])
+    decimal.getcontext().prec = 40
+    err = [
+        abs(decimal.Decimal(float(y)) - decimal.Decimal(x).ln())
+        for x, y in zip(s.tolist(), normals._log(s), strict=True)
+    ]
+    ulp = [math.ulp(math.log(x)) for x in s.tolist()]
+    assert max(float(e) / u for e, u in zip(err, ulp, strict=True)) < 0.75  # fdlibm's log: < 1 ulp (0.59 seen)
+
+
+def test_log_pieces_match_fdlibm_constants():
+    """The published bit patterns of fdlibm's constants, and the reduction's m ∈ [0.7071065, 1.4142132)."""
+    bits = np.array([normals.LN2_HI, normals.LN2_LO, *(getattr(normals, f"LG{i}") for i in range(1, 8))])
+    assert [f"{b:016X}" for b in bits.view(np.uint64).tolist()] == [
+        "3FE62E42FEE00000", "3DEA39EF35793C76", "3FE5555555555593", "3FD999999997FA04", "3FD2492494229359",
+        "3FCC71C51D8E78AF", "3FC7466496CB03DE", "3FC39A09D078C69F", "3FC2F112DF3E5244",
+    ]  # fmt: skip
+    s = log_domain_values()
+    h = s.view(np.int64) + normals.LOG_SHIFT
+    m = ((h & normals.FRACTION) + normals.LOG_HALF).view(np.float64)
+    k = (h >> 52) - 1023
+    assert np.array_equal(np.ldexp(m, k), s)  # s = 2^k·m exactly
+    assert m.min() >= 0.7071065 and m.max() < 1.4142132 and k.min() == -33 and k.max() == -5
+
+
+def test_tail_paths_bit_identical(compiled):
+    """Tail words only (every element takes the log): compiled and reference give the same bits, for lengths
+    that leave every remainder of the vectorised loops."""
+    rng = np.random.default_rng(14)
+    j = np.concatenate(
+        [np.arange(TAIL_J, TAIL_J + 50_000), np.arange(2**31 - 50_000, 2**31), rng.integers(TAIL_J, 2**31, 400_000)]
+    )
+    bits = np.concatenate([j, -1 - j]).astype(np.int32)
+    rng.shuffle(bits)
+    for n in (*range(1, 20), 1001, len(bits)):
+        a, b = np.empty(n, np.float32), np.empty(n, np.float32)
+        compiled(bits, a)
+        normals._normals_numpy(bits, b)
+        assert np.array_equal(a.view(np.uint32), b.view(np.uint32)), n
+    assert ulps(a, exact(bits)).max() <= 1
+
+
 def test_default_engine_is_numba_where_it_runs():
     a = standard_normal_f32(np.random.default_rng(3), (1000,))
     b = standard_normal_f32(np.random.default_rng(3), (1000,), engine="numba" if normals.warm_up() else "numpy")
@@ -116,6 +202,8 @@ def test_quantile_against_ndtri():
     assert np.max(np.abs(z - ref) / np.abs(ref)) < 1.2e-9  # Acklam's bound is 1.15e-9
     assert np.array_equal(normals.quantile([0.0, 1.0, 0.5]), [-np.inf, np.inf, 0.0])
     assert np.all(np.isnan(normals.quantile([-0.1, 1.1, np.nan])))
+    sub = normals.quantile([5e-324, 1e-310, 1 - 2.0**-53])  # s below _log's domain: numpy's log there
+    assert np.allclose(sub, special.ndtri([5e-324, 1e-310, 1 - 2.0**-53]), rtol=1e-8)
 
 
 def test_same_seed_same_numbers_other_seed_other_numbers():

@@ -22,26 +22,38 @@ or 1, and ½ − |q| = min(p, 1 − p) is exact too. The tails are j ≥ TAIL_J 
 |q| > 0.47575). Tail truncation: |z| ≤ −Φ⁻¹(2⁻³³) ≈ 6.338, where P(|Z| > 6.338) = 2⁻³², one uniform step
 (24-bit uniforms would stop at 5.42). The output is exactly symmetric: j and −1 − j give z and −z, bit for bit.
 
+The log in the tails is our own (:func:`_log`), not libm's: fdlibm's algorithm (e_log.c, Sun Microsystems
+1993) with its published constants, in our code. s = 2^k·m with m ∈ [√2/2, √2) is read off the bits of s
+(integer operations on an int64 view of float64 scratch), f = m − 1, u = f/(2 + f), and
+ln s = k·ln2_hi − ((½f² − (u·(½f² + R(u²)) + k·ln2_lo)) − f), with ln 2 = ln2_hi + ln2_lo (k·ln2_hi exact) and
+R(u²) = Lg1·u² + … + Lg7·u¹⁴ fdlibm's degree-14 even minimax polynomial. Its error is below 1 ulp: at most
+0.59 ulp against 40-digit logs (1.1·10⁵ values of s), and never more than 1 ulp from ``math.log`` (10⁶ values
+over the domain, the powers of two in it and its ends; 1.4 % differ by 1 ulp). Its inputs are always positive
+normal floats, s ∈ [2⁻³³, 0.02425), so it has none of fdlibm's special cases (0, negative, subnormal, inf,
+nan) nor its shortcut branches (k = 0, |f| < 2⁻²⁰, the form without ½f²): one formula, which vectorises.
+
 Determinism: for a given Generator state the samples are fixed (the words do not depend on the chunking), and
 the compiled (numba) and reference (numpy) paths compute the same float64 operations in the same order (no
-fast-math, no fused multiply-add), so their float32 outputs are bit-identical. The only machine-dependent
-step is the float64 log in the tails (libm's ``log`` in the compiled path; numpy's ``log``, which is libm's
-except where numpy ships its own AVX-512 loop, in the reference): a last-ulp difference between two log
-implementations changes the float32 result only if z lies within ~10⁻¹⁶ (relative) of a float32 rounding
-boundary, which practically never happens.
+fast-math, no fused multiply-add: every multiply and add is rounded on its own), so their float32 outputs are
+bit-identical. Neither depends on libm: the only transcendental step, the log, is :func:`_log`, and the rest
+(+, −, ×, ÷, √, int and float conversions) is correctly rounded IEEE float64. So the samples are the same, bit
+for bit, on every machine with IEEE float64 arithmetic where nothing contracts a multiply and an add into an
+FMA (numba without fast-math does not, nor do numpy's ufuncs).
 
 Work is done in chunks of :data:`CHUNK` samples that stay in cache: per chunk, one Generator call for the
 words, then (compiled) one vectorised pass computing the central formula for every element and a tail mask,
-a compaction of the tail indices, and the tails (the logs in one loop, the rest in another). The compiled
-path costs about half of the Box–Muller of :func:`wamrt.learning.batch.standard_normal` per sample, half of it
-the Generator's own words; the numpy reference path (about 25 array operations per chunk) is slower than that
-Box–Muller.
+a compaction of the tail indices, and the tails: s gathered in one loop, then two vectorised loops (the
+reduction of s on its bits; the log, √ and C/D), then the scatter into the output. The compiled path costs
+about half of the Box–Muller of :func:`wamrt.learning.batch.standard_normal` per sample, half of it the
+Generator's own words; the numpy reference path (about 90 array operations per chunk, 60 of them on the tail
+elements, 34 in the log) is slower than that Box–Muller.
 """
 
 from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Callable
 from typing import Any, Literal
 
 import numpy as np
@@ -78,6 +90,27 @@ C0, C1, C2, C3, C4, C5 = (
     2.938163982698783e00,
 )
 D0, D1, D2, D3 = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e00, 3.754408661907416e00)
+# Our log (ln s in the tails, :func:`_log`), after fdlibm's e_log.c (Sun Microsystems, 1993), with its published
+# constants: ln 2 = LN2_HI + LN2_LO, LN2_HI with 32 significant bits (k·LN2_HI exact for |k| < 2²¹), and
+# R(z) = LG1·z + LG2·z² + … + LG7·z⁷, z = u², the minimax polynomial for (ln(1 + f) − 2u)/u, u = f/(2 + f),
+# on u ∈ [0, 0.1716] (error ≤ 2⁻⁵⁸·⁴⁵).
+LN2_HI = 6.93147180369123816490e-01  # 0x3FE62E42FEE00000
+LN2_LO = 1.90821492927058770002e-10  # 0x3DEA39EF35793C76
+LG1 = 6.666666666666735130e-01  # 0x3FE5555555555593
+LG2 = 3.999999999940941908e-01  # 0x3FD999999997FA04
+LG3 = 2.857142874366239149e-01  # 0x3FD2492494229359
+LG4 = 2.222219843214978396e-01  # 0x3FCC71C51D8E78AF
+LG5 = 1.818357216161805012e-01  # 0x3FC7466496CB03DE
+LG6 = 1.531383769920937332e-01  # 0x3FC39A09D078C69F
+LG7 = 1.479819860511658591e-01  # 0x3FC2F112DF3E5244
+# s = 2^k·m, m ∈ [0.7071065, 1.4142132) (fdlibm's [√2/2, √2) on the high 32 bits), from the int64 bits x of s
+# = 2^e·1.f: h = x + LOG_SHIFT carries into the exponent exactly when 1.f ≥ 1 + 0x6A09E·2⁻²⁰ = 1.4142132;
+# k = (h ≫ 52) − 1023 (e, or e + 1 after a carry); and the bits of m, (h & FRACTION) + LOG_HALF, are those of
+# 1.f (no carry) or of 1.f/2 (carry), exactly.
+LOG_SHIFT = (0x3FF00000 - 0x3FE6A09E) << 32
+LOG_HALF = 0x3FE6A09E << 32
+FRACTION = (1 << 52) - 1
+TINY = 2.0**-1022  # the least positive normal float64
 P_LOW = 0.02425  # the tails: min(p, 1 − p) < P_LOW
 Q_TAIL = 0.5 - P_LOW  # ... i.e. |q| > Q_TAIL
 SCALE = 2.0**-32  # q = (j + ½)·SCALE
@@ -109,18 +142,31 @@ def _normals_loop(bits: np.ndarray, out: np.ndarray) -> None:  # pragma: no cove
             for i in range(8 * k, 8 * k + 8):
                 where[m] = i
                 m += tail[i]
-    logs = np.empty(m)
-    for k in range(m):  # libm's log, the only call: apart, so the loop below vectorises
-        q = (np.float64(bits[where[k]]) + 0.5) * SCALE
-        logs[k] = math.log(0.5 - abs(q))
+    x = np.empty(m)  # s = ½ − |q|, then in place the reduced m of s = 2^k·m, then C(t)/D(t)
+    xbits = x.view(np.int64)
+    ek = np.empty(m)  # k, as a float64
     for k in range(m):
-        i = where[k]
-        q = (np.float64(bits[i]) + 0.5) * SCALE
-        t = math.sqrt(-2.0 * logs[k])
+        q = (np.float64(bits[where[k]]) + 0.5) * SCALE
+        x[k] = 0.5 - abs(q)
+    for k in range(m):  # s = 2^k·m, m ∈ [√2/2, √2), on the bits (:func:`_log`): vectorised
+        h = xbits[k] + LOG_SHIFT
+        ek[k] = np.float64(np.int32(h >> 52)) - 1023.0  # via int32: converts vectorised
+        xbits[k] = (h & FRACTION) + LOG_HALF
+    for k in range(m):  # ln s (:func:`_log`, the same operations), then C(t)/D(t) into x: vectorised
+        f = x[k] - 1.0
+        u = np.divide(f, f + 2.0)
+        u2 = u * u
+        u4 = u2 * u2
+        r = u4 * (LG2 + u4 * (LG4 + u4 * LG6)) + u2 * (LG1 + u4 * (LG3 + u4 * (LG5 + u4 * LG7)))
+        half_f2 = 0.5 * f * f
+        logs = ek[k] * LN2_HI - ((half_f2 - (u * (half_f2 + r) + ek[k] * LN2_LO)) - f)
+        t = math.sqrt(-2.0 * logs)
         c = ((((C0 * t + C1) * t + C2) * t + C3) * t + C4) * t + C5
         d = (((D0 * t + D1) * t + D2) * t + D3) * t + 1.0
-        z = np.divide(c, d)
-        out[i] = np.float32(z if q < 0.0 else -z)
+        x[k] = np.divide(c, d)
+    for k in range(m):  # the scatter, apart so that the loop above stays contiguous: z < 0 is the lower tail's
+        i = where[k]
+        out[i] = np.float32(x[k] if bits[i] < 0 else -x[k])  # bits[i] < 0 ⇔ q < 0
 
 
 def _sfc64_loop(state: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled by numba
@@ -180,9 +226,53 @@ def _central(q: np.ndarray) -> np.ndarray:
     return a
 
 
-def _tail(s: np.ndarray, lower: np.ndarray) -> np.ndarray:
-    """C(t)/D(t) where *lower*, else −C(t)/D(t), t = √(−2 ln s), for s = min(p, 1 − p) < P_LOW, in float64."""
-    t = np.log(s)
+def _log(s: np.ndarray) -> np.ndarray:
+    """ln s in float64 (a new array) for positive normal floats *s* (no zeros, subnormals, inf or nan: not
+    checked), within 1 ulp: fdlibm's algorithm, in the operations and order of :func:`_normals_loop`.
+
+    s = 2^k·m, m ∈ [√2/2, √2), on the bits (constants LOG_SHIFT, FRACTION, LOG_HALF); f = m − 1, u = f/(2 + f),
+    R = u⁴·(LG2 + u⁴·(LG4 + u⁴·LG6)) + u²·(LG1 + u⁴·(LG3 + u⁴·(LG5 + u⁴·LG7))), ½f² = (0.5·f)·f and
+    ln s = k·LN2_HI − ((½f² − (u·(½f² + R) + k·LN2_LO)) − f)."""
+    h = s.view(np.int64) + LOG_SHIFT
+    k = (h >> 52).astype(np.float64)
+    k -= 1023.0
+    h &= FRACTION
+    h += LOG_HALF
+    f = h.view(np.float64)
+    f -= 1.0
+    u = f + 2.0
+    np.divide(f, u, out=u)
+    u2 = u * u
+    u4 = u2 * u2
+    r = u4 * LG6  # R, its two halves as in fdlibm (the even powers of u², then the odd)
+    r += LG4
+    r *= u4
+    r += LG2
+    r *= u4
+    odd = u4 * LG7
+    odd += LG5
+    odd *= u4
+    odd += LG3
+    odd *= u4
+    odd += LG1
+    odd *= u2
+    r += odd
+    half_f2 = f * 0.5
+    half_f2 *= f
+    r += half_f2
+    r *= u
+    r += k * LN2_LO
+    np.subtract(half_f2, r, out=r)
+    r -= f
+    k *= LN2_HI
+    k -= r
+    return k
+
+
+def _tail(s: np.ndarray, lower: np.ndarray, log: Callable[[np.ndarray], np.ndarray] = _log) -> np.ndarray:
+    """C(t)/D(t) where *lower*, else −C(t)/D(t), t = √(−2 ln s), for s = min(p, 1 − p) < P_LOW, in float64
+    (ln s by :func:`_log`, for positive normal s, unless *log* says otherwise)."""
+    t = log(s)
     t *= -2.0
     np.sqrt(t, out=t)
     c = _horner(t, (C0, C1, C2, C3, C4, C5))
@@ -211,7 +301,12 @@ def quantile(p: ArrayLike) -> np.ndarray:
         z = _central(p - 0.5)
         s = np.minimum(p, 1.0 - p)
         tails = s < P_LOW
-        z[tails] = _tail(s[tails], p[tails] < 0.5)
+        st, lower = s[tails], p[tails] < 0.5
+        normal = st >= TINY
+        zt = np.empty_like(st)
+        zt[normal] = _tail(st[normal], lower[normal])
+        zt[~normal] = _tail(st[~normal], lower[~normal], np.log)  # p subnormal, 0 or < 0: beyond _log's domain
+        z[tails] = zt
     z[p == 0.0], z[p == 1.0] = -np.inf, np.inf
     z[(p < 0.0) | (p > 1.0) | np.isnan(p)] = np.nan
     return z
