@@ -140,3 +140,16 @@ def test_a_collapsed_covariance_gets_an_eigen_factor_and_only_it():
     w, vec = np.linalg.eigh(cov[1])
     clipped = (vec * np.maximum(w, 1e-12)) @ vec.T
     np.testing.assert_allclose(factor[1] @ factor[1].T, clipped, atol=1e-12)
+
+
+def test_few_rollouts_keep_the_covariance_positive_definite(monkeypatch):
+    """With K < 2D rollouts Σ is rank-deficient but for its jitter; its weighted ML product is taken in float64
+    so that Σ stays positive definite and Cholesky needs no eigen fallback (in float32 up to 40 % of the paper
+    variant's updates needed one)."""
+    calls = []
+    eigh = np.linalg.eigh
+    monkeypatch.setattr(np.linalg, "eigh", lambda a: calls.append(a.shape) or eigh(a))
+    config = ALConfig(rollouts=10, updates=40, sigma0=0.02, epsilon=1.0, floor=0.0, unbiased=False)
+    res = al(SINGLE, config, 3, sims=6)
+    assert np.isfinite(res.curve).all()
+    assert calls == []

@@ -135,6 +135,11 @@ def al(
     curve[:, 0], knocked = evaluate_params(model, mu.T)
     eta = np.full(s, np.nan)  # each simulation's REPS temperature in the last update (none yet)
     blk = max(1, min(s, BLOCK_COLUMNS // k))  # simulations per block: keeps the (D, blk·K) arrays in cache
+    # the weighted ML product in the samples' precision only when K ≥ 2D: with fewer rollouts Σ is rank-deficient
+    # but for its jitter, and float32 rounding of AᵀA makes it indefinite (a fallback to eigh in up to 40 % of
+    # the paper variant's updates); in float64 it never is, and at that K the float64 product costs less than
+    # the fallback did. At K ≥ 2D the rank is full and float32 is faster.
+    wide = k >= 2 * d
     for u in range(u_max):
         for b0 in range(0, s, blk):
             b = slice(b0, min(b0 + blk, s))
@@ -145,7 +150,7 @@ def al(
             rewards = evaluate_rows(model, theta.reshape(n * k, d))[0].reshape(n, k)  # eq. 5
             w = reps.weights_batch(rewards, config.epsilon, start=eta[b])  # eq. 3, from the last update's η
             eta[b] = w.eta
-            mean_b, cov_b = reps.weighted_ml(theta, w.p, config.unbiased)
+            mean_b, cov_b = reps.weighted_ml(theta if wide else theta.astype(np.float64), w.p, config.unbiased)
             mu[b], sigma[b] = mean_b, reps.regularise(cov_b, config.floor, out=cov_b)
             rollout_reward[b, u] = rewards.mean(axis=1)
         curve[:, u + 1], knocked = evaluate_params(model, mu.T)
