@@ -125,6 +125,27 @@ def test_compiled_weights_equal_the_numpy_path(k):
             np.testing.assert_allclose(got.p.sum(axis=-1), 1.0, rtol=1e-12)
 
 
+def test_compiled_exp_is_within_one_ulp_and_flushes_only_below_the_normal_range():
+    """The compiled loop's own exp (fdlibm's algorithm) against math.exp on z ≤ 0."""
+    import math
+
+    from wamrt.learning import jit, reps
+
+    if jit.numba_module() is None:
+        pytest.skip("numba does not run here")
+    reps._compiled()
+    rng = np.random.default_rng(12)
+    edges = [0.0, -0.0, -1e-300, -0.5 * math.log(2), -1.5 * math.log(2), -1.0, -707.9, -708.0, -745.0, -1e12]
+    z = np.concatenate([-rng.random(200_000) * 746.0, -rng.random(50_000) * 2.0, edges])
+    out, scratch = np.empty_like(z), np.empty_like(z)
+    reps._exp_jit(z, out, out.view(np.int64), scratch, len(z))
+    ref = np.array([math.exp(x) for x in z])
+    kept = out != 0
+    assert np.abs(out[kept].view(np.int64) - ref[kept].view(np.int64)).max() <= 1
+    assert ref[~kept].max() < 2.0**-1021 and np.all(out[z == 0] == 1.0)
+    assert kept.mean() > 0.9
+
+
 def test_inputs_are_not_mutated(returns):
     before = returns.copy()
     weights(returns, 0.5)

@@ -22,6 +22,7 @@ from scipy.optimize import brentq
 from scipy.special import logsumexp
 
 from . import jit
+from .normals import LN2_HI, LN2_LO  # fdlibm's split of ln 2, shared with the normals' log
 
 ETA_MIN = 1e-12  # normalised units; exp(−1/η) underflows to 0 long before this
 ETA_MAX = 1e6
@@ -227,15 +228,53 @@ def regularise(cov: np.ndarray, floor: float = 0.0, jitter: float = 1e-10, out: 
 
 # --- weights_batch compiled (numba): every step for one set after another ------------------------------------
 
+# exp of z ≤ 0 for the compiled loop: fdlibm's algorithm (e_exp.c) with its published constants, in our code.
+# z = k·ln 2 + r, |r| ≤ ½ ln 2, with k = trunc(z/ln 2 − ½) and ln 2 = LN2_HI + LN2_LO (k·LN2_HI exact);
+# exp(r) = 1 − ((lo − r·c/(2 − c)) − hi), c = r − r²·(P1 + r²·(P2 + … + r²·P5)); then 2^k on the exponent bits.
+# Where 2^k·exp(r) would leave the normal range (k < −1021: below about 3.1·10⁻³⁰⁸, z < −708.0) the result is
+# flushed to 0: a REPS weight that small, beside the best rollout's 1, changes no sum. Elsewhere within 1 ulp
+# of the correctly rounded exp (tests), and no libm: the same bits on every machine, and a loop that vectorises.
+EXP_INV_LN2 = 1.44269504088896338700e00  # 0x3FF71547652B82FE
+EXP_P1 = 1.66666666666666019037e-01  # 0x3FC555555555553E
+EXP_P2 = -2.77777777770155933842e-03  # 0xBF66C16C16BEBD93
+EXP_P3 = 6.61375632143793436117e-05  # 0x3F11566AAF25DE2C
+EXP_P4 = -1.65339022054652515390e-06  # 0xBEBBBD41C5D26BF1
+EXP_P5 = 4.13813679705723846039e-08  # 0x3E66376972BEA4D0
+EXP_LOWEST_K = -1021  # 2^k·y stays a normal float for k ≥ this (y ≥ ½√2)
+
+
+def _exp_loop(z, out, out_bits, ks, m):  # pragma: no cover - compiled by numba
+    """out[:m] = exp(z[:m]) for z ≤ 0 (module comment above); out_bits an int64 view of out, ks (≥ m) scratch."""
+    for j in range(m):  # the reduction and the polynomial: vectorised
+        x = max(z[j], -745.0)
+        k = np.trunc(x * EXP_INV_LN2 - 0.5)
+        hi = x - k * LN2_HI
+        lo = k * LN2_LO
+        r = hi - lo
+        r2 = r * r
+        c = r - r2 * (EXP_P1 + r2 * (EXP_P2 + r2 * (EXP_P3 + r2 * (EXP_P4 + r2 * EXP_P5))))
+        out[j] = 1.0 - ((lo - np.divide(r * c, 2.0 - c)) - hi)
+        ks[j] = max(k, -1100.0)
+    for j in range(m):  # 2^k on the exponent bits, 0 below the normal range: vectorised (k through int32)
+        k64 = np.int64(np.int32(ks[j]))
+        out_bits[j] = out_bits[j] + (k64 << 52) if k64 >= EXP_LOWEST_K else 0
+
 
 def _weights_loop(rewards, start, epsilon, tol, max_iter, p, eta_out, kl_out):  # pragma: no cover - numba
     """weights_batch for the sets (rows) of ``rewards`` (n, K): normalise, the first guess (or ``start``, η in
     reward units, NaN for none), the safeguarded Newton on u = log η, the weights, η in reward units and the
-    sample KL, into p (n, K), eta_out (n,), kl_out (n,). The numpy path's steps in the same order per element;
-    its sums are pairwise where these are sequential, so the two agree to rounding (tests)."""
+    sample KL, into p (n, K), eta_out (n,), kl_out (n,).
+
+    The numpy path's steps, arranged for speed: per Newton step z = r/η and e = exp(z) in vectorised loops
+    (:func:`_exp_loop`), then the unnormalised sums Σe, Σe·r, Σe·r², Σe·z side by side (mean = Σe·r / Σe, …) and
+    KL = Σp·z − log(Σe / K) (log p = z − log Σe). Its sums are sequential where numpy's are pairwise, so the
+    two agree to rounding (tests)."""
     n, k = rewards.shape
     r = np.empty(k)
+    z = np.empty(k)
     e = np.empty(k)
+    e_bits = e.view(np.int64)
+    ks = np.empty(k)
     u_min, u_max = np.log(ETA_MIN), np.log(ETA_MAX)
     for i in range(n):
         top = rewards[i, 0]
@@ -259,7 +298,6 @@ def _weights_loop(rewards, start, epsilon, tol, max_iter, p, eta_out, kl_out):  
             ties += r[j] == 0.0
             total += r[j]
         u = u_min
-        fresh = False  # e holds exp(r / exp(u)) already (Newton stopped at |f| < tol)
         if np.log(k / max(ties, 1)) > epsilon:  # an interior optimum
             mean = total / k
             sq = 0.0
@@ -273,20 +311,21 @@ def _weights_loop(rewards, start, epsilon, tol, max_iter, p, eta_out, kl_out):  
             lo, hi = u_min, u_max
             for _ in range(max_iter):
                 eta = np.exp(u)
-                s = 0.0
                 for j in range(k):
-                    e[j] = np.exp(r[j] / eta)
-                    s += e[j]
-                mean = 0.0
-                pz = 0.0
-                sq = 0.0
+                    z[j] = np.divide(r[j], eta)
+                _exp_jit(z, e, e_bits, ks, k)
+                s0 = 0.0
+                s1 = 0.0
+                s2 = 0.0
+                sz = 0.0
                 for j in range(k):
-                    pj = e[j] / s
-                    mean += pj * r[j]
-                    pz += pj * (r[j] / eta)
-                    sq += pj * r[j] * r[j]
-                f = pz - np.log(s / k) - epsilon  # KL(η) − ε
-                var = max(sq - mean * mean, 0.0)
+                    s0 += e[j]
+                    s1 += e[j] * r[j]
+                    s2 += e[j] * r[j] * r[j]
+                    sz += e[j] * z[j]
+                mean = s1 / s0
+                f = sz / s0 - np.log(s0 / k) - epsilon  # KL(η) − ε
+                var = max(s2 / s0 - mean * mean, 0.0)
                 if f > 0:  # KL too large: η must grow
                     lo = u
                 else:
@@ -296,34 +335,35 @@ def _weights_loop(rewards, start, epsilon, tol, max_iter, p, eta_out, kl_out):  
                 if not (step > lo and step < hi):
                     step = 0.5 * (lo + hi)
                 if abs(f) < tol:
-                    fresh = True
                     break
                 u = step
                 if not hi - lo > 1e-15:
                     break
         eta = np.exp(u)
-        if not fresh:
-            s = 0.0
-            for j in range(k):  # eq. 3
-                e[j] = np.exp(r[j] / eta)
-                s += e[j]
-        kl = 0.0
         for j in range(k):
-            pj = e[j] / s
-            p[i, j] = pj
-            if pj > 0:
-                kl += pj * np.log(pj * k)
+            z[j] = np.divide(r[j], eta)
+        _exp_jit(z, e, e_bits, ks, k)  # eq. 3
+        s0 = 0.0
+        sz = 0.0
+        for j in range(k):
+            s0 += e[j]
+            sz += e[j] * z[j]
+        for j in range(k):
+            p[i, j] = np.divide(e[j], s0)
         eta_out[i] = eta * span
-        kl_out[i] = kl
+        kl_out[i] = max(sz / s0 - np.log(s0 / k), 0.0)
 
 
 _NEWTON: list[Any] = []
+_exp_jit: Any = None
 
 
 def _compiled() -> Any:
     """The compiled iteration (numba, cached on disk beside this module), or None where numba
     does not run (:mod:`.jit`)."""
+    global _exp_jit
     if not _NEWTON:
+        _exp_jit = jit.njit(_exp_loop)
         _NEWTON.append(jit.njit(_weights_loop))
     return _NEWTON[0]
 
