@@ -3,8 +3,11 @@ batched AL against the plain loop.
 
 1. Rollout evaluations per second: DMP parameter vectors (float32, around the straight line) → 100-point
    rollouts by the linear map → eq. 5 rewards (path length + segment-exact bottle test), by
-   :func:`wamrt.learning.batch.evaluate_params`, for the single- and the dual-arm task, in one process and in
-   ``workers`` processes at once (the sum of their rates). Target: >= 3,000,000 /s with 2 workers (single arm).
+   :func:`wamrt.learning.batch.evaluate_rows` on a block of rows, as AL samples and evaluates them, for the
+   single- and the dual-arm task, in one process and in ``workers`` processes at once (the sum of their rates).
+   Target: >= 3,000,000 /s with 2 workers (single arm). (Until this round the block was columns, whose
+   transposition into rows was timed too: about a fifth of the dual arm's time, and sometimes far more,
+   docs/learning.md §10.)
 2. Tables 2 and 3 in the paper's design (Table 2: K = 5 … 1000 rollouts × 100 updates; Table 3: N = 1, 5, 10, 15,
    20 HGL trials, then AL 20 rollouts × 100 updates), both tasks, ``sims`` simulations (``--count``), on
    ``workers`` processes, per variant: every job of the four tables in one pool map, costliest first
@@ -28,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from wamrt.learning.al import al, al_reference
-from wamrt.learning.batch import evaluate_params, initial_mean, task_model
+from wamrt.learning.batch import evaluate_rows, initial_mean, task_model
 from wamrt.learning.experiments import (
     PAPER_ROLLOUTS,
     PAPER_TRIALS,
@@ -59,13 +62,13 @@ def _eval_rate(job: tuple[str, int, float, int]) -> list[float]:
     task_name, n, seconds, repeats = job
     warm_up()
     model = task_model(task(task_name))
-    theta = _eval_columns(task_name, n)
-    evaluate_params(model, theta[:, : min(n, 1000)])
+    theta = np.ascontiguousarray(_eval_columns(task_name, n).T)  # rows, as AL's samples are
+    evaluate_rows(model, theta[: min(n, 1000)])
     rates = []
     for _ in range(repeats):
         count, t0 = 0, time.perf_counter()
         while count == 0 or time.perf_counter() - t0 < seconds:
-            evaluate_params(model, theta)
+            evaluate_rows(model, theta)
             count += n
         rates.append(count / (time.perf_counter() - t0))
     return rates
