@@ -112,7 +112,6 @@ def test_hgal_init_is_the_per_sample_fit_bit_for_bit(task):
     """hgal_init's batched merge-and-fit gives the bits of merging and fitting each sample on its own."""
     from wamrt.learning.al import ALConfig, hgal_init
     from wamrt.learning.batch import params_of, task_model
-    from wamrt.learning.hgl import merged_samples
     from wamrt.learning.reps import regularise, weighted_ml
 
     samples = synthetic_samples(task, 6, np.random.default_rng(3))
@@ -127,9 +126,6 @@ def test_hgal_init_is_the_per_sample_fit_bit_for_bit(task):
         ]
         for arm in arms
     }
-    for arm in arms:
-        stacked = merged_samples(samples, res, arm)
-        assert stacked is not None and all(np.array_equal(a, b) for a, b in zip(stacked, merged[arm], strict=True))
     fitted = np.stack([params_of(model, {arm: merged[arm][k] for arm in arms}) for k in range(len(samples))])
     cov = regularise(weighted_ml(fitted, res.weights, config.unbiased)[1], config.floor)
     mean, got = hgal_init(task, samples, res, config)

@@ -30,13 +30,12 @@ from .batch import (
     evaluate_params,
     evaluate_rows,
     initial_mean,
-    params_of,
     standard_normal,
     task_model,
     trajectories,
 )
 from .dmp import DMP, fit_paths
-from .hgl import HGLOptions, HGLResult, hgl, merge, merged_samples
+from .hgl import HGLOptions, HGLResult, hgl, merge
 from .reward import evaluate
 
 Seed = int | Sequence[int] | np.random.Generator | np.random.SeedSequence | None
@@ -207,27 +206,15 @@ def hgal_init(
     """
     model = task_model(task, config.dmp)
     k = len(samples)
-    stacks = [merged_samples(samples, result, a.arm) for a in task.arms]
-    known = [s for s in stacks if s is not None]
-    if len(known) == len(stacks):
-        # per arm, rows j < K: sample j's trajectory (eq. 4 with its aligned segment), row K: HGL's own, fitted
-        # together (params_of's resampling and fit, the same bits)
-        parts = []
-        for i, (a, s) in enumerate(zip(task.arms, known, strict=True)):
-            arm = slice(DIMS * i, DIMS * (i + 1))
-            paths = [*s[..., :DIMS], result.trajectories[a.arm][:, :DIMS]]
-            parts.append(fit_paths(model.rmap, paths, model.starts[arm], model.goals[arm]))
-        theta = np.concatenate(parts, axis=1)  # (K + 1, D)
-        mean, fitted = theta[k].copy(), theta[:k]
-    else:  # originals of different lengths: one sample at a time
-        mean = params_of(model, result.trajectories)
-        arms = [a.arm for a in task.arms]
-
-        def merged(j: int, arm: str) -> np.ndarray:  # eq. 4 with sample j's aligned segment
-            cut, con = result.cut_min[arm], result.con_max[arm]
-            return merge(samples[j].arm(arm).original, result.aligned[arm][j], cut, con)
-
-        fitted = np.stack([params_of(model, {arm: merged(j, arm) for arm in arms}) for j in range(k)])
+    parts = []
+    for i, a in enumerate(task.arms):  # per arm, rows j < K: sample j's eq. 4 trajectory; row K: HGL's own
+        cut, con = result.cut_min[a.arm], result.con_max[a.arm]
+        paths = [merge(s.arm(a.arm).original, result.aligned[a.arm][j], cut, con) for j, s in enumerate(samples)]
+        arm = slice(DIMS * i, DIMS * (i + 1))
+        ends = model.starts[arm], model.goals[arm]
+        parts.append(fit_paths(model.rmap, [p[:, :DIMS] for p in [*paths, result.trajectories[a.arm]]], *ends))
+    theta = np.concatenate(parts, axis=1)  # (K + 1, D): params_of's resampling and fit, all paths at once
+    mean, fitted = theta[k].copy(), theta[:k]
     _, cov = reps.weighted_ml(fitted, result.weights, config.unbiased)
     if len(samples) < 2 or not np.trace(cov) > 0:
         cov = config.sigma0**2 * np.eye(model.dim)

@@ -188,8 +188,6 @@ class _Descent:
     private: nothing writes them."""
 
     t: np.ndarray  # (n,) evaluation times
-    phi: np.ndarray  # (n, J) φ_j(t)
-    big_phi: np.ndarray  # (n, J) Φ_j(t)
     total: np.ndarray  # (J,) Φ_j(1)
     basis_t: np.ndarray  # (J, 2n): τ·norm | τ'·norm
     basis_g: np.ndarray  # (2n, J)
@@ -206,7 +204,7 @@ def _descent(n_eval: int, n_gaussians: int) -> _Descent:
     a = _identity_params(n_gaussians)
     jac = (big_phi - t[:, None] * total) / (a @ total)
     pre = np.linalg.pinv(jac.T @ jac / n_eval, rcond=1e-4)
-    return _Descent(t, phi, big_phi, total, basis_t, basis_g, np.array(a), pre)
+    return _Descent(t, total, basis_t, basis_g, np.array(a), pre)
 
 
 def warp(a: np.ndarray, t: np.ndarray, n: int = N_GAUSSIANS) -> tuple[np.ndarray, np.ndarray]:

@@ -70,23 +70,6 @@ def merge(original: np.ndarray, segment: np.ndarray, cut_min: int, con_max: int)
     return np.concatenate([original[:cut_min], np.asarray(segment, dtype=float), original[con_max + 1 :]])
 
 
-def merged_samples(samples: Sequence[Sample], result: HGLResult, arm: str) -> np.ndarray | None:
-    """Eq. 4 for every sample k of *arm* with its own aligned segment instead of the weighted mean, stacked
-    (K, N, d): original_k[:I_cut,min] ++ aligned_k ++ original_k[I_con,max + 1:] (HGAL's samples,
-    docs/learning.md §6; the same values as :func:`merge`). None if the originals differ in shape."""
-    cut, con, aligned = result.cut_min[arm], result.con_max[arm], result.aligned[arm]
-    originals = [s.arm(arm).original for s in samples]
-    if len({o.shape for o in originals}) != 1:
-        return None
-    m, d = originals[0].shape
-    n = aligned.shape[1]
-    out = np.empty((len(originals), cut + n + m - con - 1, d))
-    for o, row in zip(originals, out, strict=True):
-        row[:cut], row[cut + n :] = o[:cut], o[con + 1 :]
-    out[:, cut : cut + n] = aligned
-    return out
-
-
 AlignMemo = dict[Hashable, np.ndarray]  # a curve's time warp (Gaussian weights) by curve, reference and options
 
 

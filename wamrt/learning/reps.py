@@ -298,6 +298,8 @@ def _weights_loop(rewards, start, epsilon, tol, max_iter, p, eta_out, kl_out):  
             ties += r[j] == 0.0
             total += r[j]
         u = u_min
+        fresh = False  # e, z, s0 and sz are already those of the final η (Newton stopped on the tolerance)
+        s0 = sz = 0.0
         if np.log(k / max(ties, 1)) > epsilon:  # an interior optimum
             mean = total / k
             sq = 0.0
@@ -335,37 +337,39 @@ def _weights_loop(rewards, start, epsilon, tol, max_iter, p, eta_out, kl_out):  
                 if not (step > lo and step < hi):
                     step = 0.5 * (lo + hi)
                 if abs(f) < tol:
+                    fresh = True
                     break
                 u = step
                 if not hi - lo > 1e-15:
                     break
         eta = np.exp(u)
-        for j in range(k):
-            z[j] = np.divide(r[j], eta)
-        _exp_jit(z, e, e_bits, ks, k)  # eq. 3
-        s0 = 0.0
-        sz = 0.0
-        for j in range(k):
-            s0 += e[j]
-            sz += e[j] * z[j]
+        if not fresh:
+            for j in range(k):
+                z[j] = np.divide(r[j], eta)
+            _exp_jit(z, e, e_bits, ks, k)  # eq. 3
+            s0 = 0.0
+            sz = 0.0
+            for j in range(k):
+                s0 += e[j]
+                sz += e[j] * z[j]
         for j in range(k):
             p[i, j] = np.divide(e[j], s0)
         eta_out[i] = eta * span
         kl_out[i] = max(sz / s0 - np.log(s0 / k), 0.0)
 
 
-_NEWTON: list[Any] = []
+_WEIGHTS: list[Any] = []
 _exp_jit: Any = None
 
 
 def _compiled() -> Any:
-    """The compiled iteration (numba, cached on disk beside this module), or None where numba
-    does not run (:mod:`.jit`)."""
+    """The compiled weights loop (numba, cached on disk beside this module), or None where numba does not run
+    (:mod:`.jit`)."""
     global _exp_jit
-    if not _NEWTON:
+    if not _WEIGHTS:
         _exp_jit = jit.njit(_exp_loop)
-        _NEWTON.append(jit.njit(_weights_loop))
-    return _NEWTON[0]
+        _WEIGHTS.append(jit.njit(_weights_loop))
+    return _WEIGHTS[0]
 
 
 def warm_up() -> bool:
